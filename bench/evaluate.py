@@ -25,8 +25,8 @@ if __name__ == "__main__":
     from scipy.spatial.transform import Rotation
 
     from hwangmod.bop.jsonio import load_models_info
+    from hwangmod.bop.ply import read_ply_strict
     from hwangmod.evaluate import pose_error as pe
-    from hwangmod.mesh.io import read_ply_strict
 
     m = read_ply_strict(REPO / "meshes/models_eval/obj_000001.ply")
     pts = m.vertices[np.unique(np.linspace(0, len(m.vertices) - 1, 1000).astype(int))]

@@ -15,7 +15,7 @@ CHILD = r"""
 import sys, time, json, resource
 import numpy as np, fast_simplification
 from hwangmod.mesh import procedural
-from hwangmod.mesh.io import MeshData, write_bop_ply
+from hwangmod.bop.ply import MeshData, write_bop_ply
 from hwangmod.mesh.prepare import prepare
 d = sys.argv[1]
 clean = procedural.citrus("ripe", seed=1, subdivisions=8)  # 1.3M faces

@@ -49,8 +49,9 @@ def render_example(root: Path):
 
 
 def mesh_thumbnails():
+    from hwangmod.bop.ply import read_ply_strict
     from hwangmod.geometry import intrinsics, look_at
-    from hwangmod.mesh.io import load_mesh, read_ply_strict
+    from hwangmod.mesh.io import load_mesh
     from hwangmod.raster import rasterize
 
     raw = sorted((REPO / "meshes" / "raw").glob("*.ply"))

@@ -96,13 +96,25 @@ def transform(R, t, pts) -> np.ndarray:
     return np.asarray(pts, float) @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3)
 
 
+def project_cam(K, pts_cam):
+    """Project camera-frame points (N,3) (OpenCV frame) with intrinsics K -> (uv (N,2), z (N,)).
+
+    Pixel (i, j) is centred at (u, v) = (i, j). Points with z <= 0 give inf/nan uv (callers drop them).
+    The arithmetic (``fx*x/z + s*y/z + cx``) is the rasteriser's, so a box from these uv and a
+    rasterised silhouette agree to the last bit.
+    """
+    K = np.asarray(K, float)
+    p = np.asarray(pts_cam, float)
+    z = p[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * p[:, 0] / z + K[0, 1] * p[:, 1] / z + K[0, 2]
+        v = K[1, 1] * p[:, 1] / z + K[1, 2]
+    return np.stack([u, v], axis=1), z
+
+
 def project(K, R, t, pts):
     """Project model points (N,3) with pose (R, t) and intrinsics K. Returns (uv (N,2), z (N,))."""
-    pc = transform(R, t, pts)
-    z = pc[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = (pc[:, :2] / z[:, None]) @ np.asarray(K, float)[:2, :2].T + np.asarray(K, float)[:2, 2]
-    return uv, z
+    return project_cam(K, transform(R, t, pts))
 
 
 def blender_matrix_world(R_w2c, t_w2c) -> np.ndarray:

@@ -124,8 +124,8 @@ def _subsample(n: int, k: int) -> np.ndarray:
 
 def check_models(root: Path, sink: _Sink) -> tuple[dict[int, dict], dict[int, ModelData]]:
     """models/ (required) and models_eval/ (optional): PLYs load as triangle meshes, models_info matches."""
+    from hwangmod.bop.ply import read_ply_strict, vertex_normals
     from hwangmod.mesh.info import model_info
-    from hwangmod.mesh.io import read_ply_strict, vertex_normals
 
     dl = layout.DatasetLayout(root)
     infos, data = {}, {}

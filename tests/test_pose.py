@@ -71,7 +71,7 @@ def test_transformation_loss_equals_evaluator_add_and_adds():
 
 
 def test_6d_augmentation_keeps_the_model_on_the_warped_mask(ds):
-    from hwangmod.mesh.io import read_ply_strict
+    from hwangmod.bop.ply import read_ply_strict
 
     data = BopDataset(ds, "train_pbr", masks=True)
     checked = 0

@@ -11,11 +11,11 @@ from pycocotools import mask as cocomask
 from conftest import needs_bpy, write_job
 from hwangmod.bop import gt_info as gti
 from hwangmod.bop import images, jsonio, layout, valid_poses
+from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.cli import main
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job
 from hwangmod.geometry import intrinsics, look_at, project
-from hwangmod.mesh.io import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.scene.assets import SceneAssets, Shape
 
 pytestmark = [needs_bpy, pytest.mark.render]

@@ -27,9 +27,9 @@ from hwangmod.annotate.pnp import solve_pose
 from hwangmod.bop import coco as coco_mod
 from hwangmod.bop import gt_info as gti
 from hwangmod.bop import images, jsonio, layout, valid_poses
+from hwangmod.bop.ply import read_ply_strict
 from hwangmod.bop.writer import amodal_canvas, write_split_files
 from hwangmod.errors import FormatError, HwangmodError
-from hwangmod.mesh.io import read_ply_strict
 from hwangmod.raster import rasterize
 
 RENDERED_DEPTH_SCALE = 0.1

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hwangmod import boxes
+
 IGNORE_VISIB_FRACT = 0.1
 
 
@@ -43,12 +45,9 @@ def binary_mask_to_rle(mask: np.ndarray) -> dict:
 
 
 def coco_bbox(mask: np.ndarray) -> list[int]:
-    """bbox_from_binary_mask: [x, y, w, h] with w = xmax - xmin + 1 (COCO)."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    if rows.size == 0:
-        return [0, 0, 0, 0]
-    return [int(cols[0]), int(rows[0]), int(cols[-1] - cols[0] + 1), int(rows[-1] - rows[0] + 1)]
+    """bbox_from_binary_mask: [x, y, w, h] with w = xmax - xmin + 1 (COCO); [0, 0, 0, 0] when empty."""
+    box = boxes.mask_bbox(mask)
+    return [0, 0, 0, 0] if box is None else boxes.to_coco_xywh(box)
 
 
 def scene_coco(dataset: str, split: str, obj_ids, images: list[dict], version: str = "0.1.0") -> dict:

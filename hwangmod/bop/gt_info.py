@@ -11,22 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from hwangmod import boxes
+
 NO_BBOX = [-1, -1, -1, -1]
 
 
-def calc_2d_bbox(xs, ys) -> list[int]:
-    """The toolkit's misc.calc_2d_bbox: [xmin, ymin, xmax - xmin, ymax - ymin]."""
-    x0, y0 = int(np.min(xs)), int(np.min(ys))
-    return [x0, y0, int(np.max(xs)) - x0, int(np.max(ys)) - y0]
-
-
 def mask_bbox(mask: np.ndarray, offset=(0, 0)) -> list[int]:
-    """calc_2d_bbox over the set pixels of ``mask``, shifted by -offset; NO_BBOX when empty."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    if rows.size == 0:
-        return list(NO_BBOX)
-    cols = np.flatnonzero(mask.any(axis=0))
-    return [int(cols[0]) - offset[0], int(rows[0]) - offset[1], int(cols[-1] - cols[0]), int(rows[-1] - rows[0])]
+    """BOP ``[x, y, w, h]`` (w = xmax - xmin) of the set pixels of ``mask``, shifted by -offset; NO_BBOX when empty."""
+    box = boxes.mask_bbox(mask, offset)
+    return list(NO_BBOX) if box is None else boxes.to_bop_xywh(box)
 
 
 def crop_to_image(mask_canvas: np.ndarray, pad, shape) -> np.ndarray:

@@ -11,11 +11,11 @@ from __future__ import annotations
 import gzip
 import json
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
+from hwangmod.atomic import write_text_atomic
 from hwangmod.errors import FormatError
 from hwangmod.geometry import is_rotation
 
@@ -62,11 +62,7 @@ def dumps(content) -> str:
 def save_json(path, content) -> None:
     """Write atomically (a temporary file renamed into place): readers and concurrent writers of the same
     content never see a half-written file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(dumps(content), encoding="ascii")
-    os.replace(tmp, path)
+    write_text_atomic(path, dumps(content), encoding="ascii")
 
 
 def _keys_to_int(d):
@@ -237,7 +233,6 @@ def save_scene_gt(path, scene_gt: dict) -> None:
 
 # ---------------------------------------------------------------- scene_gt_info.json
 
-GT_INFO_KEYS = ("bbox_obj", "bbox_visib", "px_count_all", "px_count_valid", "px_count_visib", "visib_fract")
 
 
 def load_scene_gt_info(path) -> dict[int, list[dict]]:

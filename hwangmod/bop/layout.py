@@ -1,4 +1,5 @@
-"""BOP-scenewise dataset layout and file names (6-digit ids, mask names, rgb extension per split)."""
+"""BOP-scenewise dataset layout: every file and folder name of a dataset (6-digit ids, mask names, rgb
+extension per split). No other module spells a BOP file name; callers ask a layout for the path."""
 
 from __future__ import annotations
 
@@ -10,13 +11,19 @@ SCENE_DIR_RE = re.compile(r"^\d{6}$")
 IMAGE_RE = re.compile(r"^(\d{6})\.(png|jpg)$")
 MASK_RE = re.compile(r"^(\d{6})_(\d{6})\.png$")
 
-SCENE_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json", "scene_gt_coco.json")
 VALID_POSES_TXT = "valid_poses.txt"
 VALID_POSES_SUMMARY = "valid_poses_summary.json"
+CAMERA_JSON = "camera.json"
+CAMERA_CALIBRATION = "camera_calibration.json"
+MODELS_INFO = "models_info.json"
+MODEL_KINDS = ("models", "models_eval")  # the model folders of a dataset (models_eval optional)
 SCENE_SPEC = "scene_spec.json"
 SCENE_TRACKS = "scene_tracks.json"
 TARGETS_BOP19 = "test_targets_bop19.json"
 TARGETS_BOP24 = "test_targets_bop24.json"
+
+
+IMAGE_DIRS = ("rgb", "depth", "depth_noisy", "mask", "mask_visib")  # image folders of a scene
 
 
 def is_pbr_split(split: str) -> bool:
@@ -51,7 +58,12 @@ class DatasetLayout:
 
     @property
     def camera(self) -> Path:
-        return self.root / "camera.json"
+        return self.root / CAMERA_JSON
+
+    @property
+    def camera_calibration(self) -> Path:
+        """Distortion beside camera.json (hwangmod's own file for real images; BOP has no distortion)."""
+        return self.root / CAMERA_CALIBRATION
 
     def models_dir(self, kind: str = "models") -> Path:
         return self.root / kind
@@ -60,10 +72,13 @@ class DatasetLayout:
         return self.root / kind / model_name(obj_id)
 
     def models_info(self, kind: str = "models") -> Path:
-        return self.root / kind / "models_info.json"
+        return self.root / kind / MODELS_INFO
 
     def split_dir(self, split: str) -> Path:
         return self.root / split
+
+    def valid_poses_summary(self, split: str) -> Path:
+        return self.root / split / VALID_POSES_SUMMARY
 
     def targets(self, version: str = "bop19") -> Path:
         return self.root / (TARGETS_BOP19 if version == "bop19" else TARGETS_BOP24)
@@ -139,6 +154,20 @@ class SceneLayout:
     @property
     def valid_poses(self) -> Path:
         return self.dir / VALID_POSES_TXT
+
+    @property
+    def scene_spec(self) -> Path:
+        """hwangmod's sampled SceneSpec (re-renderable), beside the BOP files."""
+        return self.dir / SCENE_SPEC
+
+    @property
+    def scene_tracks(self) -> Path:
+        """Track ids of a sequence scene (hwangmod's tracking ground truth)."""
+        return self.dir / SCENE_TRACKS
+
+    def image_dir(self, kind: str) -> Path:
+        """One of :data:`IMAGE_DIRS` (rgb, depth, depth_noisy, mask, mask_visib)."""
+        return self.dir / kind
 
     def rgb(self, im_id: int) -> Path:
         return self.dir / "rgb" / image_name(im_id, self.rgb_ext)

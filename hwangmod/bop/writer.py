@@ -9,15 +9,15 @@ A pixel the renderer saw as the fruit is part of its silhouette, so mask_visib i
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 
+from hwangmod.atomic import copy_atomic
 from hwangmod.bop import coco as coco_mod
 from hwangmod.bop import gt_info as gti
 from hwangmod.bop import images, jsonio, layout, targets, valid_poses
+from hwangmod.bop.dataset import save_scene_tracks
 from hwangmod.geometry import transform
 from hwangmod.raster import rasterize, silhouette
 
@@ -102,29 +102,10 @@ def write_scene(scene_dir, split: str, dataset: str, spec: dict, views_passes, a
     jsonio.save_json(sl.scene_gt_coco, coco_mod.scene_coco(dataset, split, obj_ids, coco_images))
     flags = valid_poses.scene_flags(scene_gt, scene_info, obj_ids, job.annotate["min_visib_fract"])
     valid_poses.write_valid_poses(sl.valid_poses, flags, obj_ids)
-    save_spec(sl.dir / layout.SCENE_SPEC, spec)
+    save_spec(sl.scene_spec, spec)
     if spec.get("sequence"):
-        write_scene_tracks(sl.dir / layout.SCENE_TRACKS, spec, scene_gt)
+        save_scene_tracks(sl, spec["sequence"]["trajectory"], scene_gt, [f["obj_id"] for f in spec["fruits"]])
     return scene_gt, scene_info
-
-
-def write_scene_tracks(path, spec: dict, scene_gt: dict) -> None:
-    """scene_tracks.json of a sequence scene: every fruit keeps its gt_id in every image, and its track id
-    is gt_id + 1; frames lists the image ids in time order."""
-    n = len(spec["fruits"])
-    jsonio.save_json(path, {
-        "trajectory": spec["sequence"]["trajectory"],
-        "frames": sorted(int(k) for k in scene_gt),
-        "tracks": {str(g): g + 1 for g in range(n)},
-        "obj_ids": {str(g): int(f["obj_id"]) for g, f in enumerate(spec["fruits"])},
-    })
-
-
-def copy_atomic(src, dst) -> None:
-    dst = Path(dst)
-    tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
-    shutil.copyfile(src, tmp)
-    os.replace(tmp, dst)
 
 
 def finalize_split(root, split: str, job, obj_ids) -> dict:
@@ -141,8 +122,8 @@ def finalize_split(root, split: str, job, obj_ids) -> dict:
             dst.mkdir(parents=True, exist_ok=True)
             for o in obj_ids:
                 copy_atomic(src / layout.model_name(o), dst / layout.model_name(o))
-            info = jsonio.load_models_info(src / "models_info.json")
-            jsonio.save_models_info(dst / "models_info.json", {o: info[o] for o in obj_ids})
+            info = jsonio.load_models_info(src / layout.MODELS_INFO)
+            jsonio.save_models_info(dl.models_info(kind), {o: info[o] for o in obj_ids})
     return write_split_files(root, split, obj_ids, job.annotate["min_visib_fract"])
 
 
@@ -154,7 +135,7 @@ def write_split_files(root, split: str, obj_ids, min_visib_fract: float = 0.0) -
         sl = dl.scene(split, sid)
         scenes[sid] = (jsonio.load_scene_gt(sl.scene_gt), jsonio.load_scene_gt_info(sl.scene_gt_info))
     summary = valid_poses.split_summary(scenes, obj_ids, min_visib_fract)
-    valid_poses.write_split_summary(dl.split_dir(split) / layout.VALID_POSES_SUMMARY, summary)
+    valid_poses.write_split_summary(dl.valid_poses_summary(split), summary)
     if split.startswith("test"):
         targets.write_targets(root, scenes)
     return summary

@@ -40,7 +40,7 @@ class SplitGT:
 
 
 def load_models(root: Path) -> dict[int, Model]:
-    from hwangmod.mesh.io import read_ply_strict
+    from hwangmod.bop.ply import read_ply_strict
 
     dl = layout.DatasetLayout(root)
     kind = "models_eval" if dl.models_info("models_eval").exists() else "models"

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hwangmod.bop.ply import write_bop_ply
 from hwangmod.classes import RIPE, UNRIPE
 from hwangmod.mesh import procedural
-from hwangmod.mesh.io import write_bop_ply
 
 N_LEAVES = 4
 N_BRANCHES = 2

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hwangmod.bop.ply import write_bop_ply
 from hwangmod.errors import HwangmodError, MeshError
 from hwangmod.mesh import procedural
-from hwangmod.mesh.io import write_bop_ply
 
 
 def _out(path) -> Path:

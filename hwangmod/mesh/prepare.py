@@ -14,9 +14,10 @@ from scipy.spatial import cKDTree
 
 from hwangmod.bop.jsonio import load_models_info, save_models_info
 from hwangmod.bop.layout import model_name
+from hwangmod.bop.ply import MeshData, vertex_normals, write_bop_ply
 from hwangmod.errors import MeshError
 from hwangmod.mesh.info import model_info
-from hwangmod.mesh.io import MeshData, load_mesh, vertex_normals, write_bop_ply
+from hwangmod.mesh.io import load_mesh
 
 # Plausible fruit size (largest bounding-box extent) in mm for unit auto-detection.
 FRUIT_MM = (20.0, 250.0)

@@ -14,8 +14,8 @@ import colorsys
 import numpy as np
 from scipy.spatial import cKDTree
 
+from hwangmod.bop.ply import MeshData, vertex_normals
 from hwangmod.geometry import random_rotation
-from hwangmod.mesh.io import MeshData, vertex_normals
 
 
 def _icosphere(subdivisions: int):

@@ -233,7 +233,7 @@ class BlenderRenderer:
         if bg["kind"] != "sky":
             import trimesh
 
-            from hwangmod.mesh.io import MeshData
+            from hwangmod.bop.ply import MeshData
 
             ico = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
             dome = MeshData(np.asarray(ico.vertices) * bg["radius_mm"], np.asarray(ico.faces), None)

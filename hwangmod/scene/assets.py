@@ -14,8 +14,8 @@ from scipy.spatial import ConvexHull
 
 from hwangmod.bop.jsonio import load_models_info
 from hwangmod.bop.layout import model_name
+from hwangmod.bop.ply import MeshData, read_ply_strict
 from hwangmod.errors import SpecError
-from hwangmod.mesh.io import MeshData, read_ply_strict
 
 
 @dataclass

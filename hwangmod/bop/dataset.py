@@ -1,0 +1,132 @@
+"""Loaders over whole scenes and datasets: what most callers want in one call.
+
+* :func:`load_scene` — scene_camera + scene_gt (+ scene_gt_info) of one scene folder;
+* :func:`load_models` — models_info and the model PLYs of a models folder;
+* :func:`save_scene_tracks` / :func:`load_scene_tracks` — hwangmod's tracking ground truth;
+* :func:`require_same_models` — the check that datasets being merged or mixed share their models.
+
+Units as in the files: mm, OpenCV camera frame.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from pathlib import Path
+
+from hwangmod.bop import jsonio
+from hwangmod.bop.layout import MODEL_KINDS, MODELS_INFO, DatasetLayout, SceneLayout, model_name
+from hwangmod.errors import FormatError, HwangmodError
+
+
+@dataclass
+class SceneData:
+    """One scene's JSON files, keyed by im_id: camera {cam_K, depth_scale, ...}, gt [...], gt_info [...]."""
+
+    layout: SceneLayout
+    camera: dict[int, dict]
+    gt: dict[int, list[dict]]
+    gt_info: dict[int, list[dict]] | None
+
+    @property
+    def im_ids(self) -> list[int]:
+        return sorted(self.gt)
+
+
+def load_scene(sl: SceneLayout, gt_info: bool = True, check_rotation: bool = True) -> SceneData:
+    """scene_camera.json + scene_gt.json (+ scene_gt_info.json when ``gt_info``) of one scene."""
+    info = jsonio.load_scene_gt_info(sl.scene_gt_info) if gt_info else None
+    return SceneData(sl, jsonio.load_scene_camera(sl.scene_camera),
+                     jsonio.load_scene_gt(sl.scene_gt, check_rotation=check_rotation), info)
+
+
+def load_models(models_dir, obj_ids=None, toolkit_types: bool = False) -> tuple[dict[int, dict], dict]:
+    """-> (models_info {obj_id: record}, {obj_id: MeshData}) of a models folder (``models/`` or
+    ``models_eval/``). ``obj_ids`` defaults to every obj_id of models_info.json. Raises FormatError
+    naming the file for a missing models_info.json, an obj_id it lacks, or a missing/bad PLY."""
+    from hwangmod.bop.ply import read_ply_strict
+
+    d = Path(models_dir)
+    info_path = d / MODELS_INFO
+    if not info_path.exists():
+        raise FormatError(f"{MODELS_INFO} is missing (run hwangmod mesh prepare)", d)
+    info = jsonio.load_models_info(info_path)
+    meshes = {}
+    for o in sorted(info) if obj_ids is None else obj_ids:
+        if o not in info:
+            raise FormatError(f"obj_id {o} is not in {MODELS_INFO}", info_path)
+        p = d / model_name(o)
+        if not p.exists():
+            raise FormatError(f"model {model_name(o)} is missing", d)
+        meshes[o] = read_ply_strict(p, toolkit_types=toolkit_types)
+    return info, meshes
+
+
+def eval_models_dir(dl: DatasetLayout) -> Path:
+    """models_eval/ when it has a models_info.json, else models/ (the evaluators' models)."""
+    return dl.models_dir("models_eval") if dl.models_info("models_eval").exists() else dl.models_dir("models")
+
+
+def model_obj_ids(dl: DatasetLayout) -> list[int]:
+    """The obj_ids of a dataset's models/models_info.json."""
+    return sorted(jsonio.load_models_info(dl.models_info()))
+
+
+# ---------------------------------------------------------------- scene_tracks.json
+
+
+def save_scene_tracks(sl: SceneLayout, trajectory: str, frames, obj_ids) -> None:
+    """scene_tracks.json of a sequence scene: fruit ``g`` (gt_id) keeps its gt_id in every image and has
+    track id g + 1; ``frames`` are the image ids in time order; ``obj_ids[g]`` its class."""
+    jsonio.save_json(sl.scene_tracks, {
+        "trajectory": trajectory,
+        "frames": sorted(int(k) for k in frames),
+        "tracks": {str(g): g + 1 for g in range(len(obj_ids))},
+        "obj_ids": {str(g): int(o) for g, o in enumerate(obj_ids)},
+    })
+
+
+def load_scene_tracks(sl: SceneLayout) -> dict | None:
+    """-> {"trajectory", "frames" [im_id...], "tracks" {gt_id: track_id}, "obj_ids" {gt_id: obj_id}}, or
+    None when the scene has no scene_tracks.json (not a sequence)."""
+    p = sl.scene_tracks
+    if not p.exists():
+        return None
+    d = jsonio.load_json(p)
+    if not isinstance(d, dict) or not isinstance(d.get("frames"), list) or not isinstance(d.get("tracks"), dict):
+        raise FormatError("expected an object with 'frames' (list) and 'tracks' (object)", p)
+    return {"trajectory": d.get("trajectory", ""), "frames": [int(f) for f in d["frames"]],
+            "tracks": {int(k): int(v) for k, v in d["tracks"].items()},
+            "obj_ids": {int(k): int(v) for k, v in d.get("obj_ids", {}).items()}}
+
+
+# ---------------------------------------------------------------- same models?
+
+
+def root_digests(root, camera: bool = True) -> dict[str, str]:
+    """{relative path: sha256} of the files datasets must share to be merged: every file of models/ and
+    models_eval/, and camera.json when ``camera``."""
+    dl = DatasetLayout(root)
+    files = {}
+    if camera:
+        files[dl.camera.name] = dl.camera
+    for kind in MODEL_KINDS:
+        d = dl.models_dir(kind)
+        if d.is_dir():
+            for p in sorted(d.iterdir()):
+                if p.is_file():
+                    files[f"{kind}/{p.name}"] = p
+    return {k: hashlib.sha256(p.read_bytes()).hexdigest() if p.exists() else "" for k, p in files.items()}
+
+
+def require_same_models(roots, camera: bool = True) -> None:
+    """Raise a HwangmodError naming the first file that differs between ``roots[0]`` and another root
+    (models/, models_eval/, and camera.json when ``camera``)."""
+    roots = [Path(r) for r in roots]
+    ref = root_digests(roots[0], camera)
+    what = "camera and models" if camera else "models"
+    for r in roots[1:]:
+        other = root_digests(r, camera)
+        for k in sorted(set(ref) | set(other)):
+            if ref.get(k) != other.get(k):
+                raise HwangmodError(f"{k} differs from {roots[0] / k} (datasets must share {what})", r / k)
