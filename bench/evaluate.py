@@ -24,13 +24,12 @@ if __name__ == "__main__":
     a = ap.parse_args()
     from scipy.spatial.transform import Rotation
 
-    from hwangmod.bop.jsonio import load_models_info
-    from hwangmod.bop.ply import read_ply_strict
+    from hwangmod.bop.dataset import load_models
     from hwangmod.evaluate import pose_error as pe
 
-    m = read_ply_strict(REPO / "meshes/models_eval/obj_000001.ply")
+    infos, meshes = load_models(REPO / "meshes" / "models_eval", obj_ids=[1])
+    m, info = meshes[1], infos[1]
     pts = m.vertices[np.unique(np.linspace(0, len(m.vertices) - 1, 1000).astype(int))]
-    info = load_models_info(REPO / "meshes/models_eval/models_info.json")[1]
     syms = pe.symmetry_transforms(info)
     sp = pe.sym_points(pts, syms)
     n = a.instances

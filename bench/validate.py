@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _common import report  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+SPLIT = "train_pbr"  # the job's default split
 
 MEASURE = r"""
 import json, resource, sys, time
@@ -60,12 +61,19 @@ height = 480
     from hwangmod.farm.runner import render_job
 
     render_job(d / "job.toml", progress=False)
-    out = d / f"ds{images}"
-    shutil.copytree(d / "base", out, ignore=shutil.ignore_patterns("train_pbr"))
-    (out / "train_pbr").mkdir()
-    src = sorted(p for p in (d / "base" / "train_pbr").iterdir() if p.is_dir())
+    return replicate(d / "base", d / f"ds{images}", images)
+
+
+def replicate(src_root: Path, out: Path, images: int) -> Path:
+    """A copy of ``src_root`` whose split holds ``images // 2`` scenes (2 views each), cycling its scenes."""
+    from hwangmod.bop.layout import DatasetLayout
+
+    src, dst = DatasetLayout(src_root), DatasetLayout(out)
+    shutil.copytree(src_root, out, ignore=shutil.ignore_patterns(SPLIT))
+    dst.split_dir(SPLIT).mkdir()
+    scenes = src.scene_ids(SPLIT)
     for k in range(images // 2):
-        shutil.copytree(src[k % len(src)], out / "train_pbr" / f"{k:06d}")
+        shutil.copytree(src.scene(SPLIT, scenes[k % len(scenes)]).dir, dst.scene(SPLIT, k).dir)
     return out
 
 
@@ -83,14 +91,11 @@ if __name__ == "__main__":
     rows = []
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
+        from hwangmod.bop.layout import DatasetLayout
+
         small = build(d, a.base_scenes, a.images // 4)
-        big = d / f"ds{a.images}"
-        shutil.copytree(small, big, ignore=shutil.ignore_patterns("train_pbr"))
-        (big / "train_pbr").mkdir()
-        src = sorted(p for p in (small / "train_pbr").iterdir() if p.is_dir())
-        for k in range(a.images // 2):
-            shutil.copytree(src[k % len(src)], big / "train_pbr" / f"{k:06d}")
-        per = json.loads((d / "base" / "train_pbr" / "valid_poses_summary.json").read_text())
+        big = replicate(small, d / f"ds{a.images}", a.images)
+        per = json.loads(DatasetLayout(d / "base").valid_poses_summary(SPLIT).read_text())
         inst = (per["1"]["instances"] + per["2"]["instances"]) / (2 * a.base_scenes)
         for root, label in ((small, f"{a.images // 4} images"), (big, f"{a.images} images")):
             for what, workers in (("validate", 1), ("validate", 2), ("stats", 1)):

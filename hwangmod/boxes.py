@@ -16,6 +16,7 @@ import numpy as np
 
 from hwangmod.geometry import project, project_cam
 
+_TINY = np.finfo(float).tiny
 NEAR = 1e-6  # camera-frame z (any length unit) at or below which a point is behind the camera
 
 
@@ -69,16 +70,19 @@ def area(b) -> np.ndarray:
 
 
 def iou_matrix(a, b) -> np.ndarray:
-    """IoU of every box in ``a`` (N,4) with every box in ``b`` (M,4); 0 where the union is empty (or NaN)."""
-    a, b = np.asarray(a, float).reshape(-1, 4), np.asarray(b, float).reshape(-1, 4)
+    """IoU of every box in ``a`` (N,4) with every box in ``b`` (M,4); 0 where the union is empty, NaN for a
+    NaN box. On SORT's hot path (10-50 boxes per frame): no copies of float arrays, no errstate."""
+    a = np.asarray(a, float).reshape(-1, 4)
+    b = np.asarray(b, float).reshape(-1, 4)
     xx1 = np.maximum(a[:, None, 0], b[None, :, 0])
     yy1 = np.maximum(a[:, None, 1], b[None, :, 1])
     xx2 = np.minimum(a[:, None, 2], b[None, :, 2])
     yy2 = np.minimum(a[:, None, 3], b[None, :, 3])
     inter = np.maximum(0.0, xx2 - xx1) * np.maximum(0.0, yy2 - yy1)
-    union = area(a)[:, None] + area(b)[None, :] - inter
-    with np.errstate(invalid="ignore"):
-        return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return inter / np.maximum(union, _TINY)  # an empty union has inter = 0: 0 / tiny = 0
 
 
 def iou(a, b) -> float:

@@ -20,8 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod.atomic import copy_atomic
 from hwangmod.bop import images, jsonio, layout
-from hwangmod.bop.writer import write_split_files
+from hwangmod.bop.dataset import model_obj_ids, require_same_models
+from hwangmod.bop.writer import dataset_name, rebuild_scene_files, write_split_files
 from hwangmod.errors import HwangmodError
 
 SCENE_MAX = 1000
@@ -50,19 +52,6 @@ def _apportion(total: int, weights, caps) -> list[int]:
     return n.tolist()
 
 
-def _models_agree(roots) -> None:
-    import hashlib
-
-    def digest(r):
-        d = Path(r) / "models"
-        return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(d.glob("*"))} if d.is_dir() else None
-
-    ref = digest(roots[0])
-    for r in roots[1:]:
-        if digest(r) != ref:
-            raise HwangmodError("models/ differ from the first source's (sources must share their models)", r)
-
-
 def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
     out = Path(out)
     if total < 1:
@@ -79,7 +68,8 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
             for im in sorted(jsonio.load_scene_gt(dl.scene(sp, sid).scene_gt)):
                 pool.append((sid, im))
         pools.append(pool)
-    _models_agree([d for d, _, _ in parsed])
+    # real and synthetic keep their own cameras, and a labelled real set may lack models_eval/
+    require_same_models([d for d, _, _ in parsed], camera=False, kinds=(layout.MODELS,))
     counts = _apportion(total, [w for _, _, w in parsed], [len(p) for p in pools])
     rng = np.random.default_rng(seed)
     chosen = []
@@ -91,10 +81,12 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
     if (out / split).exists() and any((out / split).iterdir()):
         raise HwangmodError(f"split {split} exists in the output and is not empty", out / split)
     _copy_root_files(parsed[0][0], out)
-    manifest, obj_ids = {}, sorted(jsonio.load_models_info(out / "models" / "models_info.json"))
+    dl_out = layout.DatasetLayout(out)
+    manifest, obj_ids = {}, model_obj_ids(dl_out)
+    cam = jsonio.load_camera(dl_out.camera)
     for start in range(0, len(chosen), SCENE_MAX):
         new_sid = start // SCENE_MAX
-        dst = layout.DatasetLayout(out).scene(split, new_sid)
+        dst = dl_out.scene(split, new_sid)
         cams, sgt, sinfo = {}, {}, {}
         for new_im, (k, sid, im) in enumerate(chosen[start:start + SCENE_MAX]):
             d, sp, _ = parsed[k]
@@ -109,22 +101,21 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
         jsonio.save_scene_camera(dst.scene_camera, cams)
         jsonio.save_scene_gt(dst.scene_gt, sgt)
         jsonio.save_scene_gt_info(dst.scene_gt_info, sinfo)
-        from hwangmod.annotate.label import rebuild_scene_files
-
-        cam = jsonio.load_camera(out / "camera.json")
-        rebuild_scene_files(dst, out.name.replace("_", "").replace("-", "") or "mix", obj_ids, cam["width"], cam["height"])
+        rebuild_scene_files(dst, dataset_name(out, "mix"), obj_ids, cam["width"], cam["height"])
     write_split_files(out, split, obj_ids)
-    jsonio.save_json(out / split / "mix_manifest.json", manifest)
+    jsonio.save_json(dl_out.split_dir(split) / "mix_manifest.json", manifest)
     return {"images": len(chosen), "per_source": counts, "scenes": (len(chosen) + SCENE_MAX - 1) // SCENE_MAX}
 
 
 def _copy_root_files(src: Path, out: Path) -> None:
+    """camera.json and the model folders of ``src`` into ``out``, where ``out`` lacks them."""
+    s, d = layout.DatasetLayout(src), layout.DatasetLayout(out)
     out.mkdir(parents=True, exist_ok=True)
-    if not (out / "camera.json").exists():
-        shutil.copyfile(src / "camera.json", out / "camera.json")
-    for kind in ("models", "models_eval"):
-        if (src / kind).is_dir() and not (out / kind).exists():
-            shutil.copytree(src / kind, out / kind)
+    if not d.camera.exists():
+        copy_atomic(s.camera, d.camera)
+    for kind in layout.MODEL_KINDS:
+        if s.models_dir(kind).is_dir() and not d.models_dir(kind).exists():
+            shutil.copytree(s.models_dir(kind), d.models_dir(kind))
 
 
 def _copy_image(src: layout.SceneLayout, im: int, dst: layout.SceneLayout, new_im: int, n_gt: int) -> None:
@@ -158,14 +149,15 @@ def split_dataset(root, split: str, parts: dict[str, float], out=None, seed: int
         _copy_root_files(root, out)
     copy = os.link if link else shutil.copy2
     manifest, k = {}, 0
-    obj_ids = sorted(jsonio.load_models_info(out / "models" / "models_info.json"))
+    dl_out = layout.DatasetLayout(out)
+    obj_ids = model_obj_ids(dl_out)
     for (name, _), n in zip(parts.items(), counts):
         mine = sorted(sids[i] for i in perm[k:k + n])
         k += n
-        (out / name).mkdir(parents=True, exist_ok=True)
+        dl_out.split_dir(name).mkdir(parents=True, exist_ok=True)
         for new, sid in enumerate(mine):
-            shutil.copytree(dl.scene(split, sid).dir, layout.DatasetLayout(out).scene(name, new).dir, copy_function=copy)
+            shutil.copytree(dl.scene(split, sid).dir, dl_out.scene(name, new).dir, copy_function=copy)
             manifest.setdefault(name, {})[str(new)] = {"source_split": split, "scene_id": sid}
         write_split_files(out, name, obj_ids)
-        jsonio.save_json(out / name / "split_manifest.json", manifest[name] if name in manifest else {})
+        jsonio.save_json(dl_out.split_dir(name) / "split_manifest.json", manifest[name] if name in manifest else {})
     return {name: n for name, n in zip(parts, counts)}

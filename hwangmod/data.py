@@ -25,7 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.bop import images, jsonio, layout
+from hwangmod.bop import images, layout
+from hwangmod.bop.dataset import load_scene
 from hwangmod.errors import HwangmodError
 
 
@@ -53,10 +54,9 @@ class BopDataset:
             if scenes is not None and sid not in scenes:
                 continue
             sl = dl.scene(split, sid)
-            cams = jsonio.load_scene_camera(sl.scene_camera)
-            sgt = jsonio.load_scene_gt(sl.scene_gt)
-            info = jsonio.load_scene_gt_info(sl.scene_gt_info)
-            for im in sorted(sgt):
+            sc = load_scene(sl)
+            cams, sgt, info = sc.camera, sc.gt, sc.gt_info
+            for im in sc.im_ids:
                 keep = [g for g, (e, i) in enumerate(zip(sgt[im], info[im]))
                         if i["visib_fract"] >= min_visib_fract and (classes is None or e["obj_id"] in classes)]
                 if skip_empty and not any(info[im][g]["visib_fract"] > 0 for g in keep):

@@ -5,6 +5,11 @@ merges the training parts, trains the bundled EfficientPose within the time budg
 sets and evaluates: ADD-S@10 % (and the rest of the accuracy table) on single-fruit scenes, ripeness
 accuracy on multi-fruit scenes, inference FPS. Prints one report and writes OUT/report.json.
 Cycles renders when bpy is installed (the raster engine otherwise, and the report says so).
+
+The harness is model-agnostic and imports farm and evaluate only: the model comes in as ``trainer``
+(a class like :class:`hwangmod.pose.train.Trainer`) and ``predict`` (like
+:func:`hwangmod.pose.predict.predict_split`). ``hwangmod e2e`` (:mod:`hwangmod.pose.cli`) passes the bundled
+EfficientPose, so pose imports e2e and never the other way round.
 """
 
 from __future__ import annotations
@@ -42,18 +47,18 @@ adaptive_threshold = 0.0
 
 
 def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int = 2, scenes: int | None = None,
-            engine: str | None = None, phi: int = 1, progress: bool = True) -> dict:
-    from hwangmod.errors import require
+            engine: str | None = None, phi: int = 1, progress: bool = True, *, trainer, predict) -> dict:
+    """Render, train, predict, evaluate (see the module docstring) -> the report (also OUT/report.json).
 
-    require("torch", "train")
+    ``trainer(root, split, phi=, out=, seed=, threads=, progress=)`` must offer ``fit(epochs=, budget_s=)``
+    -> history, ``size``, ``ds``, ``epoch`` and ``step``; ``predict(run_dir, dataset, split, csv,
+    threads=)`` writes a BOP19 results CSV and returns {"fps", "detections", ...}."""
     from hwangmod.evaluate.data import load_split
     from hwangmod.evaluate.poses import evaluate_poses
     from hwangmod.evaluate.results import load_results
     from hwangmod.evaluate.ripeness import evaluate_ripeness
     from hwangmod.farm.merge import merge
     from hwangmod.farm.runner import render_job
-    from hwangmod.pose.predict import predict_split
-    from hwangmod.pose.train import Trainer
 
     if budget_min <= 0:
         raise HwangmodError(f"--budget-min must be positive, got {budget_min}")
@@ -77,15 +82,15 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     t_render = time.perf_counter() - t_start
     reserve = 90.0  # seconds kept for prediction and evaluation
     budget_s = max(30.0, budget_min * 60 - t_render - reserve)
-    trainer = Trainer(train_root, "train_pbr", phi=phi, out=out / "run", seed=seed, threads=threads, progress=progress)
-    hist = trainer.fit(epochs=10_000, budget_s=budget_s)
+    model = trainer(train_root, "train_pbr", phi=phi, out=out / "run", seed=seed, threads=threads, progress=progress)
+    hist = model.fit(epochs=10_000, budget_s=budget_s)
     t_train = time.perf_counter() - t_start - t_render
-    rep = {"engine": engine, "image_size": [W, H], "samples": spp, "network_input": list(trainer.size), "phi": phi,
-           "train_images": len(trainer.ds), "epochs": trainer.epoch, "steps": trainer.step,
+    rep = {"engine": engine, "image_size": [W, H], "samples": spp, "network_input": list(model.size), "phi": phi,
+           "train_images": len(model.ds), "epochs": model.epoch, "steps": model.step,
            "final_loss": hist[-1]["loss"] if hist else None, "render_s": t_render, "train_s": t_train}
     for name in ("test-single", "test-multi"):
         csv = out / f"effpose_hwangmod-test-{name.split('-')[1]}.csv"
-        pr = predict_split(out / "run", out / name, "test", csv, threads=threads)
+        pr = predict(out / "run", out / name, "test", csv, threads=threads)
         rep[f"{name}_fps"] = pr["fps"]
         gt = load_split(out / name, "test")
         res = load_results(csv) if pr["detections"] else []

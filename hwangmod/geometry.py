@@ -11,7 +11,14 @@ Conventions (DESIGN.md):
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+
+def _rotation():
+    """scipy's Rotation, imported on first use: importing hwangmod (and ``hwangmod --help``) stays fast."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
 
 M_PER_MM = 1e-3  # the only mm <-> m factor in hwangmod
 MM_PER_M = 1e3
@@ -22,28 +29,28 @@ CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0])
 
 def rotmat_from_axis_angle(aa) -> np.ndarray:
     """Axis-angle vector (radians x unit axis) -> 3x3 rotation matrix."""
-    return Rotation.from_rotvec(np.asarray(aa, float)).as_matrix()
+    return _rotation().from_rotvec(np.asarray(aa, float)).as_matrix()
 
 
 def axis_angle_from_rotmat(R) -> np.ndarray:
-    return Rotation.from_matrix(np.asarray(R, float)).as_rotvec()
+    return _rotation().from_matrix(np.asarray(R, float)).as_rotvec()
 
 
 def quat_from_rotmat(R) -> np.ndarray:
     """3x3 rotation -> unit quaternion (w, x, y, z) with w >= 0."""
-    x, y, z, w = Rotation.from_matrix(np.asarray(R, float)).as_quat()
+    x, y, z, w = _rotation().from_matrix(np.asarray(R, float)).as_quat()
     q = np.array([w, x, y, z])
     return q if w >= 0 else -q
 
 
 def rotmat_from_quat(q) -> np.ndarray:
     w, x, y, z = np.asarray(q, float)
-    return Rotation.from_quat([x, y, z, w]).as_matrix()
+    return _rotation().from_quat([x, y, z, w]).as_matrix()
 
 
 def random_rotation(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
     """Uniform random rotation(s) on SO(3) (Haar measure)."""
-    return Rotation.random(n, random_state=rng).as_matrix()
+    return _rotation().random(n, random_state=rng).as_matrix()
 
 
 def rotation_angle_deg(R) -> float:
@@ -94,6 +101,12 @@ def intrinsics(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
 def transform(R, t, pts) -> np.ndarray:
     """Apply X' = R X + t to an (N, 3) array."""
     return np.asarray(pts, float) @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3)
+
+
+def model_to_camera(R_w2c, t_w2c, R_m2w, t_m2w):
+    """Compose a model->world pose with world->camera extrinsics -> (R_m2c, t_m2c) (same length unit)."""
+    R_w2c = np.asarray(R_w2c, float)
+    return R_w2c @ R_m2w, R_w2c @ t_m2w + np.asarray(t_w2c, float)
 
 
 def project_cam(K, pts_cam):

@@ -3,12 +3,15 @@
 Pixel (i, j) samples the image point (u, v) = (i, j) exactly, the OpenCV pixel-centre convention that
 Blender's camera reproduces (DESIGN.md), so a rasterised silhouette equals the renderer's index pass.
 Meshes are given in the camera frame (OpenCV, any length unit, z > 0 in front). 1/z is interpolated
-(affine in screen space), so depth is exact planar Z on every pixel a triangle covers.
+(affine in screen space), so depth is exact planar Z on every pixel a triangle covers. Vertices are
+projected with :func:`hwangmod.geometry.project_cam`, so projected boxes and silhouettes agree to the bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from hwangmod.geometry import project_cam
 
 CHUNK = 2_000_000  # candidate (triangle, pixel) pairs per batch: bounds memory
 
@@ -39,10 +42,8 @@ def silhouette(K, width: int, height: int, verts_cam, faces, near: float = 1e-6)
 
 
 def _raster_one(K, W, H, v, f, mid, near, zbuf, idbuf):
-    z = v[:, 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = K[0, 0] * v[:, 0] / z + K[0, 1] * v[:, 1] / z + K[0, 2]
-        w = K[1, 1] * v[:, 1] / z + K[1, 2]
+    uv, z = project_cam(K, v)
+    u, w = uv[:, 0], uv[:, 1]
     f = f[np.all(z[f] > near, axis=1)]
     if len(f) == 0:
         return

@@ -17,8 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.bop import jsonio, layout, valid_poses
+from hwangmod.bop.dataset import load_min_visib_fract
 from hwangmod.classes import HARVEST_RANGE_MM, class_name
-from hwangmod.errors import FormatError, HwangmodError
+from hwangmod.errors import HwangmodError
 
 BANDS = (("hidden", None, 0.0), ("<0.1", 0.0, 0.1), ("0.1-0.5", 0.1, 0.5), ("0.5-0.9", 0.5, 0.9), (">=0.9", 0.9, 1.01))
 VISIB_BINS = np.linspace(0.0, 1.0, 21)
@@ -99,13 +100,7 @@ class ClassStats:
 
 def split_stats(root: Path, split: str) -> tuple[dict, dict[int, ClassStats]]:
     dl = layout.DatasetLayout(root)
-    min_visib = 0.0
-    sp = dl.split_dir(split) / layout.VALID_POSES_SUMMARY
-    if sp.exists():
-        try:
-            min_visib = float(jsonio.load_json(sp).get("min_visib_fract", 0.0))
-        except (FormatError, AttributeError, TypeError, ValueError):
-            pass
+    min_visib = load_min_visib_fract(dl, split)
     per_class: dict[int, ClassStats] = {}
     n_images = n_scenes = 0
     for sid in dl.scene_ids(split):
@@ -117,8 +112,8 @@ def split_stats(root: Path, split: str) -> tuple[dict, dict[int, ClassStats]]:
             n_images += 1
             infos = info.get(im_id)
             if infos is None or len(infos) != len(gts):
-                raise HwangmodError(f"image {im_id}: scene_gt and scene_gt_info disagree (run hwangmod validate)",
-                                    sl.scene_gt_info)
+                raise HwangmodError(f"image {im_id}: {sl.scene_gt.name} and {sl.scene_gt_info.name} disagree "
+                                    "(run hwangmod validate)", sl.scene_gt_info)
             obj = np.array([g["obj_id"] for g in gts], int)
             vf = np.array([gi["visib_fract"] for gi in infos], float)
             dist = np.array([np.linalg.norm(g["cam_t_m2c"]) for g in gts], float)
@@ -130,17 +125,10 @@ def split_stats(root: Path, split: str) -> tuple[dict, dict[int, ClassStats]]:
 
 
 def dataset_stats(root, splits=None) -> dict:
+    """{split: {"scenes", "images", "min_visib_fract", "classes" {name: ClassStats.to_json()}, "_raw"}} of
+    ``splits`` (default: all); raises a one-line HwangmodError for a missing folder or split."""
     root = Path(root)
-    if not root.is_dir():
-        raise HwangmodError("dataset folder not found", root)
-    dl = layout.DatasetLayout(root)
-    have = dl.splits()
-    for s in splits or []:
-        if s not in have:
-            raise HwangmodError(f"split {s!r} not found (have: {', '.join(have) or 'none'})", root)
-    splits = splits or have
-    if not splits:
-        raise HwangmodError("no split with 6-digit scene folders found: not a BOP dataset?", root)
+    splits = layout.DatasetLayout(root).select_splits(splits)
     out = {}
     for s in splits:
         head, per_class = split_stats(root, s)
@@ -218,7 +206,18 @@ def write_plots(stats: dict, out_dir) -> list[Path]:
     return written
 
 
-def run_cli(args) -> int:
+def add_parser(sub) -> None:
+    """Register the ``stats`` subcommand on an argparse subparsers object."""
+    p = sub.add_parser("stats", help="class, occlusion, distance and box statistics of a BOP dataset")
+    p.add_argument("dataset")
+    p.add_argument("--split", action="append")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plots", metavar="OUT_DIR")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """``hwangmod stats``: print the table (or ``--json``); ``--plots DIR`` also writes PNG figures."""
     stats = dataset_stats(args.dataset, args.split)
     if args.plots:
         for p in write_plots(stats, args.plots):

@@ -78,8 +78,10 @@ def test_gt_info_truncated_object_byte_exact(tmp_path):
     assert info["bbox_visib"] == [0, 1, 2, 1]
     assert info["visib_fract"] == pytest.approx(6 / 18)
     p = tmp_path / "scene_gt_info.json"
-    jsonio.save_scene_gt_info(p, {0: [dict(info, px_count_all=18, px_count_valid=9, px_count_visib=9,
-                                         visib_fract=0.5, bbox_obj=[-3, 1, 5, 2], bbox_visib=[0, 1, 2, 2])]})
+    written = {"bbox_obj": [-3, 1, 5, 2], "bbox_visib": [0, 1, 2, 2], "px_count_all": 18, "px_count_valid": 9,
+               "px_count_visib": 9, "visib_fract": 0.5}  # every key of a gt_info entry, written by hand
+    assert set(written) == set(info)
+    jsonio.save_scene_gt_info(p, {0: [written]})
     assert p.read_text() == EXPECTED_GT_INFO
     assert jsonio.load_scene_gt_info(p)[0][0]["bbox_obj"] == [-3, 1, 5, 2]
 
@@ -116,8 +118,10 @@ def test_coco_rle_decodes_to_mask_and_bbox_plus_one():
     np.testing.assert_array_equal(cocomask.decode(enc).astype(bool), m)
     full = np.zeros((12, 17), bool)
     full[3:9, 4:11] = True
-    large = np.pad(full, 5)
-    assert coco.coco_bbox(full) == [c + d for c, d in zip(gt_info.mask_bbox(large, (5, 5)), [0, 0, 1, 1])]
+    # rows 3..8, columns 4..10: COCO counts both ends (w = 10 - 4 + 1), gt_info does not (w = 10 - 4)
+    assert coco.coco_bbox(full) == [4, 3, 7, 6]
+    assert gt_info.mask_bbox(np.pad(full, 5), (5, 5)) == [4, 3, 6, 5]
+    assert coco.coco_bbox(np.zeros((3, 3), bool)) == [0, 0, 0, 0]
     doc = coco.scene_coco("hwangmod", "train_pbr", [1, 2], [
         {"im_id": 3, "file_name": "rgb/000003.jpg", "width": 17, "height": 12, "instances": [
             {"obj_id": 2, "mask": full, "mask_visib": m, "visib_fract": 0.05},
@@ -283,9 +287,25 @@ def test_rle_matches_full_scan_and_pycocotools_on_random_masks():
             m[:, : rng.integers(0, W + 1)] = False
         if rng.random() < 0.4:
             m[:, rng.integers(0, W + 1):] = False
-        flat = m.ravel(order="F")
-        ref = np.diff(np.concatenate([[0], np.flatnonzero(flat[1:] != flat[:-1]) + 1, [flat.size]])).tolist()
-        ref = ([0] + ref) if flat[0] else ref
         rle = coco.binary_mask_to_rle(m)
-        assert rle["counts"] == ref and rle["size"] == [H, W]
+        assert rle["counts"] == _runs_brute_force(m) and rle["size"] == [H, W]
         assert np.array_equal(cocomask.decode(cocomask.frPyObjects(rle, H, W)).astype(bool), m)
+
+
+def _runs_brute_force(m):
+    """COCO's uncompressed RLE by its definition: walk the pixels column by column, count alternating runs
+    of 0s and 1s, the first run counting 0s (so it is 0 long when the first pixel is set)."""
+    counts, value, run = [], False, 0
+    for x in range(m.shape[1]):
+        for y in range(m.shape[0]):
+            if bool(m[y, x]) != value:
+                counts.append(run)
+                value, run = not value, 0
+            run += 1
+    return counts + [run] if run or counts else counts
+
+
+def test_rle_brute_force_reference():
+    assert _runs_brute_force(np.array([[0, 1], [1, 1]], bool)) == [1, 3]
+    assert _runs_brute_force(np.array([[1, 0], [0, 0]], bool)) == [0, 1, 3]
+    assert _runs_brute_force(np.zeros((2, 3), bool)) == [6]

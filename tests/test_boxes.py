@@ -81,6 +81,7 @@ def test_iou_matrix_known_values_and_loop():
     assert M[0, 0] == 1.0 and M[0, 1] == 0.0
     assert M[1, 0] == pytest.approx(25 / 175)
     assert M[2, 2] == 0.0  # empty union gives 0, not NaN
+    assert np.isnan(boxes.iou_matrix([[np.nan] * 4], b)).all()
     rng = np.random.default_rng(0)
     x = rng.uniform(0, 50, (30, 2))
     c = np.hstack([x, x + rng.uniform(1, 30, (30, 2))])

@@ -145,6 +145,10 @@ def test_ripeness_confusion(gt, ds, tmp_path, capsys):
     assert m[:2, 2].sum() == missed
     assert m[0, 1] + m[1, 0] == flipped_vis
     assert rep["matched"] == n_fruit - missed
+    # a detection behind the camera has no box: spurious, and it takes no GT fruit
+    behind = dict(rows[0], t=-np.asarray(rows[0]["t"], float))
+    rep = evaluate_ripeness(rows + [behind], gt)
+    assert rep["spurious"] == 1 and rep["matched"] == n_fruit and rep["accuracy"] == 1.0
     path = tmp_path / "r_hwangmod-test.csv"
     save_results(path, rows)
     assert main(["eval", "ripeness", str(path), "--dataset", str(ds), "--split", "test"]) == 0

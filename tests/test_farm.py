@@ -1,9 +1,11 @@
 """Farm: shards, kill -9 and resume, local and Dask executors, env-var shards, status, merge.
 
 All renders use the bpy-free raster engine (same sampler, annotator and writer as Cycles), so the
-determinism claims are tested on every file the writer makes, including RGB, in seconds.
+determinism claims are tested on every file the writer makes, including RGB, in seconds. The tests that
+start worker processes or a Dask cluster are marked ``slow``.
 """
 
+import json
 import os
 import random
 import signal
@@ -16,6 +18,7 @@ import pytest
 from conftest import write_job
 from hwangmod.cli import main
 from hwangmod.farm.executors import JobArgs, run_dask, run_local
+from hwangmod.farm.merge import merge
 from hwangmod.farm.runner import render_job
 from hwangmod.farm.shards import shard_from_env, shard_scenes
 from hwangmod.farm.status import job_status
@@ -58,6 +61,7 @@ def test_any_shard_layout_gives_the_same_bytes(reference, tmp_path):
     assert _files(tmp_path / "out-sh") == ref
 
 
+@pytest.mark.slow  # subprocesses / a Dask cluster: 10-20 s
 def test_kill_minus_9_then_resume_is_byte_identical(reference, tmp_path):
     ref_root, ref = reference
     job = _job(tmp_path, "kill")
@@ -90,6 +94,7 @@ def test_kill_minus_9_then_resume_is_byte_identical(reference, tmp_path):
     assert st["scenes_done"] == SCENES and st["finalized"] and not st["failed"]
 
 
+@pytest.mark.slow  # subprocesses / a Dask cluster: 10-20 s
 def test_local_executor_two_workers(reference, tmp_path):
     ref_root, ref = reference
     job = _job(tmp_path, "loc")
@@ -100,6 +105,7 @@ def test_local_executor_two_workers(reference, tmp_path):
     assert logs == ["shard-0-of-2.log", "shard-1-of-2.log"]
 
 
+@pytest.mark.slow  # subprocesses / a Dask cluster: 10-20 s
 def test_dask_local_cluster_two_workers(reference, tmp_path):
     ref_root, ref = reference
     distributed = pytest.importorskip("dask.distributed")
@@ -195,22 +201,52 @@ def test_merge_two_folders(tmp_path, capsys):
     b.write_text(b.read_text().replace("seed = 7", "seed = 8").replace(f"scenes = {SCENES}", "scenes = 2"))
     render_job(a, progress=False)
     render_job(b, progress=False)
+    src_a, src_b = tmp_path / "out-a", tmp_path / "out-b"
     out = tmp_path / "merged"
-    assert main(["merge", str(out), str(tmp_path / "out-a"), str(tmp_path / "out-b")]) == 0
+    assert main(["merge", str(out), str(src_a), str(src_b)]) == 0
     assert f"train_pbr {SCENES + 2} scenes" in capsys.readouterr().out
     assert validate_dataset(out).findings == []
     got = _files(out)
-    src_b = _files(tmp_path / "out-b")
-    assert got[f"train_pbr/{SCENES + 1:06d}/scene_gt.json"] == src_b["train_pbr/000001/scene_gt.json"]
-    summ = __import__("json").loads(got["train_pbr/valid_poses_summary.json"])
-    ia = __import__("json").loads(_files(tmp_path / "out-a")["train_pbr/valid_poses_summary.json"])
-    ib = __import__("json").loads(src_b["train_pbr/valid_poses_summary.json"])
-    assert summ["1"]["instances"] == ia["1"]["instances"] + ib["1"]["instances"]
-    # refuses different models, and a non-empty output
-    (tmp_path / "out-b" / "models" / "obj_000001.ply").write_bytes(b"ply\nformat ascii 1.0\nend_header\n")
-    assert main(["merge", str(tmp_path / "m2"), str(tmp_path / "out-a"), str(tmp_path / "out-b")]) == 2
-    assert "models/obj_000001.ply differs" in capsys.readouterr().err
-    assert main(["merge", str(out), str(tmp_path / "out-a")]) == 2
+    # scene k of the merge is the k-th scene of the sources in order, every file byte for byte
+    origin = [(src_a, k) for k in range(SCENES)] + [(src_b, k) for k in range(2)]
+    for new, (src, sid) in enumerate(origin):
+        mine = {k.split("/", 2)[2]: v for k, v in got.items() if k.startswith(f"train_pbr/{new:06d}/")}
+        theirs = {k.split("/", 2)[2]: v for k, v in _files(src).items() if k.startswith(f"train_pbr/{sid:06d}/")}
+        assert mine and mine == theirs, (new, src, sid)
+    manifest = json.loads(got["merge_manifest.json"])
+    assert manifest == {"train_pbr": {str(new): {"source": str(src.resolve()), "scene_id": sid}
+                                      for new, (src, sid) in enumerate(origin)}}
+    assert {k: v for k, v in got.items() if not k.startswith("train_pbr/") and k != "merge_manifest.json"} == {
+        k: v for k, v in _files(src_a).items() if not k.startswith("train_pbr/")}  # camera and models as given
+    summ = json.loads(got["train_pbr/valid_poses_summary.json"])
+    ia = json.loads(_files(src_a)["train_pbr/valid_poses_summary.json"])
+    ib = json.loads(_files(src_b)["train_pbr/valid_poses_summary.json"])
+    for o in ("1", "2"):
+        for key in ("num_images", "instances", "hidden_instances"):
+            assert summ[o][key] == ia[o][key] + ib[o][key], (o, key)
+        assert summ[o]["images"] == ia[o]["images"] + [[sid + SCENES, im] for sid, im in ib[o]["images"]]
+    # --link: the merged scene files are the sources' files
+    merge(tmp_path / "linked", [src_a, src_b], link=True)
+    assert (tmp_path / "linked" / "train_pbr" / f"{SCENES:06d}" / "scene_gt.json").stat().st_ino == (
+        src_b / "train_pbr" / "000000" / "scene_gt.json").stat().st_ino
+    # refuses: a different camera, different models, a source that is no dataset, a non-empty output
+    cam = src_b / "camera.json"
+    good = cam.read_bytes()
+    cam.write_bytes(good.replace(b"}", b', "extra": 1}', 1))
+    assert main(["merge", str(tmp_path / "m2"), str(src_a), str(src_b)]) == 2
+    err = capsys.readouterr().err
+    assert "camera.json differs" in err and len(err.strip().splitlines()) == 1, err
+    cam.write_bytes(good)
+    (src_b / "models" / "obj_000001.ply").write_bytes(b"ply\nformat ascii 1.0\nend_header\n")
+    assert main(["merge", str(tmp_path / "m2"), str(src_a), str(src_b)]) == 2
+    err = capsys.readouterr().err
+    assert "models/obj_000001.ply differs" in err and len(err.strip().splitlines()) == 1, err
+    (tmp_path / "empty").mkdir()
+    assert main(["merge", str(tmp_path / "m2"), str(src_a), str(tmp_path / "empty")]) == 2
+    err = capsys.readouterr().err
+    assert "not a BOP dataset" in err and "empty" in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "m2").exists()  # nothing written by a refused merge
+    assert main(["merge", str(out), str(src_a)]) == 2
     assert "not empty" in capsys.readouterr().err
 
 

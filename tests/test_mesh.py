@@ -1,5 +1,9 @@
-"""hwangmod mesh: prepare on scans with known artefacts, procedural meshes, strict PLY, bad input."""
+"""hwangmod mesh: prepare on scans with known artefacts, procedural meshes, strict PLY, bad input,
+concurrent writers of one model file."""
 
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -8,7 +12,7 @@ import pytest
 import trimesh
 from scipy.spatial.distance import pdist
 
-from hwangmod.bop.jsonio import load_models_info
+from hwangmod.bop.jsonio import load_models_info, save_models_info
 from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.cli import main
 from hwangmod.errors import MeshError
@@ -18,20 +22,36 @@ from hwangmod.mesh.prepare import prepare
 SAMPLES = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes"
 
 
+def _welded(mesh):
+    """A trimesh of ``mesh`` with exactly coincident vertices merged (what the scan's duplicates are)."""
+    u, inv = np.unique(np.asarray(mesh.vertices), axis=0, return_inverse=True)
+    return trimesh.Trimesh(u, inv.reshape(-1)[np.asarray(mesh.faces)], process=False)
+
+
+def _components_and_loops(mesh):
+    """(connected components, boundary loops) counted by trimesh, independently of prepare's counters."""
+    t = _welded(mesh)
+    return len(t.split(only_watertight=False)), len(t.outline().entities) if not t.is_watertight else 0
+
+
 @pytest.fixture(scope="module")
 def scan(tmp_path_factory):
     d = tmp_path_factory.mktemp("scan")
     p = d / "scan.ply"
-    write_bop_ply(p, procedural.citrus_scan("ripe", seed=5, subdivisions=6), binary=True)
+    raw = procedural.citrus_scan("ripe", seed=5, subdivisions=6)
+    write_bop_ply(p, raw, binary=True)
     rep = prepare(p, obj_id=1, out_dir=d / "models", target_faces=3000)
-    return d, rep
+    return d, rep, raw
 
 
 def test_prepare_repairs_known_artefacts(scan):
-    d, rep = scan
+    d, rep, raw = scan
     assert rep.units == "m" and rep.units_auto and rep.scale_to_mm == 1000
-    assert rep.components_removed == 4  # the generator adds 4 floating fragments
-    assert rep.holes_before >= 1 and rep.holes_closed == rep.holes_before
+    components, loops = _components_and_loops(raw)
+    assert components == 5  # the fruit and the generator's 4 floating fragments
+    assert rep.components_removed == components - 1
+    assert loops >= 1 and rep.holes_before == loops and rep.holes_closed == loops
+    assert (rep.faces_before, rep.vertices_before) == (raw.n_faces, len(raw.vertices))
     assert rep.watertight and rep.faces_after <= 3000
     m = read_ply_strict(d / "models" / "obj_000001.ply")  # strict triangle-only reader, toolkit types
     centre = (m.vertices.min(0) + m.vertices.max(0)) / 2
@@ -45,7 +65,8 @@ def test_prepare_repairs_known_artefacts(scan):
     assert info["min_x"] == pytest.approx(m.vertices[:, 0].min(), abs=1e-3)
     assert info["symmetries_continuous"][0]["axis"].tolist() == [0, 0, 1]
     t = trimesh.load(d / "models" / "obj_000001.ply", process=False)
-    assert len(t.faces) == rep.faces_after
+    assert len(t.faces) == rep.faces_after and len(t.vertices) == rep.vertices_after
+    assert t.is_watertight and rep.diameter_mm == pytest.approx(pdist(m.vertices).max(), abs=1e-3)
     ev = read_ply_strict(d / "models_eval" / "obj_000001.ply")
     edges = np.linalg.norm(ev.vertices[ev.faces[:, 0]] - ev.vertices[ev.faces[:, 1]], axis=1)
     assert edges.std() / edges.mean() < 0.5  # uniformly resampled
@@ -53,7 +74,7 @@ def test_prepare_repairs_known_artefacts(scan):
 
 
 def test_prepare_is_idempotent(scan, tmp_path):
-    d, rep = scan
+    d, rep, _ = scan
     rep2 = prepare(d / "models" / "obj_000001.ply", obj_id=1, out_dir=tmp_path / "models", target_faces=3000)
     assert rep2.units == "mm" and rep2.faces_after == rep.faces_after and rep2.components_removed == 0
     a = read_ply_strict(d / "models" / "obj_000001.ply").vertices
@@ -67,9 +88,17 @@ def test_prepare_real_scanned_bunny_and_texture(tmp_path):
         prepare(SAMPLES / "bunny.obj", out_dir=tmp_path / "models")
     rep = prepare(SAMPLES / "bunny.obj", obj_id=3, out_dir=tmp_path / "models", target_faces=2000, units="cm",
                   symmetric_z=False)
-    assert rep.units == "cm" and not rep.units_auto and rep.faces_after <= 2000 and rep.components_removed >= 0
+    assert rep.units == "cm" and not rep.units_auto and rep.scale_to_mm == 10 and rep.faces_after <= 2000
+    raw = trimesh.load(SAMPLES / "bunny.obj", force="mesh", process=False)
+    components, loops = _components_and_loops(raw)
+    assert (components, loops) == (1, 0)  # the sample bunny is one closed surface: nothing to remove or close
+    assert (rep.components_removed, rep.holes_before, rep.holes_closed) == (0, 0, 0)
+    assert (rep.faces_before, rep.vertices_before) == (len(raw.faces), len(raw.vertices))
     info = load_models_info(tmp_path / "models" / "models_info.json")[3]
-    assert 5 < info["diameter"] < 8 and "symmetries_continuous" not in info
+    assert "symmetries_continuous" not in info
+    # cm -> mm: the model's diameter is the scan's (brute force over its hull) x 10, up to what decimation moves
+    scan_diam_mm = 10 * pdist(np.asarray(raw.convex_hull.vertices)).max()
+    assert info["diameter"] == pytest.approx(scan_diam_mm, rel=0.005)
     rep = prepare(SAMPLES / "bunny10k_textured.obj", obj_id=4, out_dir=tmp_path / "models", units="cm")
     m = read_ply_strict(tmp_path / "models" / "obj_000004.ply")
     assert not rep.units_auto and m.colors.std() > 5  # texture became vertex colours
@@ -159,3 +188,58 @@ def test_prepare_bad_options(tmp_path, capsys):
     write_bop_ply(tmp_path / "huge.ply", huge)
     assert main(["mesh", "prepare", str(tmp_path / "huge.ply"), "--out", str(tmp_path / "m")]) == 2
     assert "cannot detect units" in capsys.readouterr().err
+
+
+_WRITER = r"""
+import os, sys, time
+from hwangmod.bop.jsonio import save_models_info
+from hwangmod.bop.ply import write_bop_ply
+from hwangmod.mesh import procedural
+d, seed, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+mesh = procedural.citrus("ripe", seed, subdivisions=2)
+open(f"{d}/.ready{seed}", "w").close()
+while not os.path.exists(f"{d}/.go"):  # start together: the imports take longer than the writes
+    time.sleep(0.001)
+for _ in range(n):
+    write_bop_ply(d + "/obj_000001.ply", mesh)
+    save_models_info(d + "/models_info.json", {1: {"diameter": float(seed)}})
+"""
+
+
+@pytest.mark.slow
+def test_two_processes_writing_one_model_never_collide(tmp_path):
+    """Two prepares writing the same PLY and models_info at once: each write is atomic and the temporary
+    names carry the pid, so neither writer fails and a reader only ever sees one writer's whole file."""
+    names = ("obj_000001.ply", "models_info.json")
+    whole = {n: set() for n in names}
+    for seed in (1, 2):  # each writer's bytes, written alone
+        ref = tmp_path / f"ref{seed}"
+        write_bop_ply(ref / names[0], procedural.citrus("ripe", seed, subdivisions=2))
+        save_models_info(ref / names[1], {1: {"diameter": float(seed)}})
+        for n in names:
+            whole[n].add((ref / n).read_bytes())
+    assert all(len(v) == 2 for v in whole.values())
+    d = tmp_path / "shared"
+    d.mkdir()
+    procs = [subprocess.Popen([sys.executable, "-c", _WRITER, str(d), str(seed), "40"], stderr=subprocess.PIPE)
+             for seed in (1, 2)]
+    ready = [d / ".ready1", d / ".ready2"]
+    while not all(r.exists() for r in ready) and all(p.poll() is None for p in procs):
+        time.sleep(0.01)
+    for r in ready:
+        r.unlink()
+    (d / ".go").touch()
+    reads = 0
+    while any(p.poll() is None for p in procs):
+        for n in names:
+            try:
+                data = (d / n).read_bytes()
+            except FileNotFoundError:
+                continue
+            assert data in whole[n], f"a reader saw a partial or mixed {n}"
+            reads += 1
+    errs = [p.stderr.read().decode() for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs
+    (d / ".go").unlink()
+    assert reads > 0 and sorted(p.name for p in d.iterdir()) == sorted(names)  # no temporary file left
+    assert all((d / n).read_bytes() in whole[n] for n in names)

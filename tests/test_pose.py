@@ -1,6 +1,8 @@
 """Data loader and the bundled EfficientPose: shapes and gradients, geometry, losses against the
 evaluator, 6D augmentation against masks, a tiny overfit, checkpoints, determinism, bad input."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -104,9 +106,27 @@ def test_dataset_resize_filters_and_mixing(ds):
     a, b = full[0], small[0]
     assert b["image"].shape == (60, 80, 3) and b["masks"].shape[1:] == (60, 80)
     assert np.allclose(b["K"], scale_K(a["K"], 0.5, 0.5)) and b["K"][0, 2] == pytest.approx(0.5 * (a["K"][0, 2] + 0.5) - 0.5)
-    assert len(BopDataset(ds, "train_pbr", classes=[1]).items) + len(BopDataset(ds, "train_pbr", classes=[2]).items) >= len(full)
-    ripe_only = BopDataset(ds, "train_pbr", classes=[1], skip_empty=True)
-    assert all(set(ripe_only[i]["obj_ids"]) == {1} for i in range(len(ripe_only)))
+    # expected from the JSON files read by hand: images with a visible instance of each class
+    scene_dirs = sorted(d for d in (ds / "train_pbr").iterdir() if d.is_dir())
+    shown = {1: [], 2: []}
+    n_images = 0
+    for sd in scene_dirs:
+        sgt = json.loads((sd / "scene_gt.json").read_text())
+        info = json.loads((sd / "scene_gt_info.json").read_text())
+        for im in sorted(sgt, key=int):
+            n_images += 1
+            for c in shown:
+                if any(g["obj_id"] == c and i["visib_fract"] > 0 for g, i in zip(sgt[im], info[im])):
+                    shown[c].append((int(sd.name), int(im)))
+    assert len(full) == n_images and shown[1]
+    for c in (1, 2):
+        kept = BopDataset(ds, "train_pbr", classes=[c])  # without skip_empty every image stays
+        assert len(kept) == n_images and all(set(kept[i]["obj_ids"]) <= {c} for i in range(len(kept)))
+        if not shown[c]:
+            continue
+        only = BopDataset(ds, "train_pbr", classes=[c], skip_empty=True)
+        assert [(it[0].scene_id, it[1]) for it in only.items] == shown[c]
+        assert all(set(only[i]["obj_ids"]) == {c} for i in range(len(only)))
     t = full.to_torch(a)
     assert t["image"].shape == (3, 120, 160) and t["image"].dtype == torch.float32
     mix = MixedDataset([(full, 7), (small, 3)], length=20, seed=1)
@@ -115,6 +135,36 @@ def test_dataset_resize_filters_and_mixing(ds):
     assert MixedDataset([(full, 7), (small, 3)], length=20, seed=1).index == mix.index
 
 
+def test_training_box_target_is_the_evaluators_projected_box():
+    """encode()'s box target decodes to the box of the model points projected by hand (pixel centres, no
+    +1, points behind the camera dropped): the box hwangmod.boxes gives the evaluators and the tracker."""
+    from hwangmod.boxes import projected_box
+    from hwangmod.pose.model import STRIDE
+    from hwangmod.pose.train import ModelPoints, encode
+
+    rng = np.random.default_rng(4)
+    pts = rng.normal(0, 25, (64, 3))
+    K = np.array([[150.0, 0, 79.5], [0, 150.0, 59.5], [0, 0, 1]])
+    R, t = pe._axis_rotation(0.7, [0.2, 1.0, 0.3]), np.array([4.0, -6.0, 400.0])
+    P = pts @ R.T + t
+    uv = P[:, :2] / P[:, 2:3] * 150.0 + [79.5, 59.5]
+    want = [uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()]
+    assert np.allclose(projected_box(K, R, t, pts), want, atol=1e-9)
+    mp = ModelPoints({1: pts}, {1: 60.0}, {1: False})
+    enc = encode({"K": K, "obj_ids": [1], "R": [R], "t": [t], "visib_fract": [0.9]}, 160, 120, mp, 2)
+    (e,) = enc["inst"]
+    j, i = e["cell"]
+    cx, cy = (i + 0.5) * STRIDE, (j + 0.5) * STRIDE
+    d = np.exp(e["box"]) * STRIDE
+    assert np.allclose([cx - d[0], cy - d[1], cx + d[2], cy + d[3]], want, atol=1e-9)
+    # a model reaching behind the camera: only the points in front make the box
+    t_near = np.array([0.0, 0.0, 20.0])
+    front = (pts @ R.T + t_near)[:, 2] > 0
+    assert 0 < front.sum() < len(pts)
+    assert np.allclose(projected_box(K, R, t_near, pts), projected_box(K, R, t_near, pts[front]))
+
+
+@pytest.mark.slow
 def test_tiny_overfit_recovers_training_poses(ds, tmp_path):
     tr = Trainer(ds, "train_pbr", phi=0, out=tmp_path / "run", seed=0, batch=6, lr=3e-3, threads=1, augment=False,
                  progress=False)

@@ -1,10 +1,11 @@
 """The CPU rasteriser against analytic geometry, and the bbox-local amodal canvas against the 3W x 3H one."""
 
 import numpy as np
+import pytest
 import trimesh
 
+from hwangmod.annotate.masks import amodal_canvas
 from hwangmod.bop import gt_info as gti
-from hwangmod.bop.writer import amodal_canvas
 from hwangmod.geometry import intrinsics
 from hwangmod.raster import rasterize
 
@@ -14,6 +15,7 @@ def _sphere(r, c, sub=5):
     return np.asarray(s.vertices) + c, np.asarray(s.faces)
 
 
+@pytest.mark.slow  # trimesh ray casting over 62,400 pixels
 def test_sphere_silhouette_and_depth_match_ray_casting():
     K = intrinsics(615.0, 615.0, 319.5, 239.5)
     v, f = _sphere(35.0, [20.0, -10.0, 300.0])

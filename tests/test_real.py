@@ -10,8 +10,11 @@ import pytest
 from conftest import REPO, write_job
 from hwangmod.annotate.calibrate import board_points, calibrate
 from hwangmod.annotate.label import add_image, dump_points
+from hwangmod.annotate.masks import annotate_image, label_poses
 from hwangmod.annotate.pnp import solve_pose
-from hwangmod.bop import jsonio
+from hwangmod.bop import images, jsonio
+from hwangmod.bop.dataset import load_models, load_scene
+from hwangmod.bop.layout import DatasetLayout
 from hwangmod.bop.ply import read_ply_strict, vertex_normals
 from hwangmod.cli import main
 from hwangmod.compose import mix, split_dataset
@@ -41,6 +44,7 @@ def _board_photo(R, t, rng, W=640, H=480):
     return np.clip(im, 0, 255).astype(np.uint8)
 
 
+@pytest.mark.slow
 def test_calibration_recovers_intrinsics(tmp_path, capsys):
     rng = np.random.default_rng(0)
     centre = np.array([COLS * SQ / 2, ROWS * SQ / 2, 0.0])
@@ -113,6 +117,7 @@ def sources(tmp_path_factory):
     return d / "out-a", d / "out-b"
 
 
+@pytest.mark.slow
 def test_annotated_image_validates_and_matches_the_poses(sources, tmp_path, capsys):
     src = sources[0]
     sl = src / "train_pbr" / "000000"
@@ -155,6 +160,7 @@ def test_annotated_image_validates_and_matches_the_poses(sources, tmp_path, caps
     assert "at least 4 point pairs" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_mix_is_exact_and_deterministic(sources, tmp_path, capsys):
     a, b = sources
     args = ["mix", str(tmp_path / "m1"), "--source", f"{a}:train_pbr:7", "--source", f"{b}:train_pbr:3", "--total", "10"]
@@ -177,6 +183,7 @@ def test_mix_is_exact_and_deterministic(sources, tmp_path, capsys):
         mix(tmp_path / "m4", [f"{a}:train_pbr:1", f"{b}:train_pbr:9"], 10)
 
 
+@pytest.mark.slow
 def test_split_by_scene(sources, tmp_path, capsys):
     a = sources[0]
     out = tmp_path / "sp"
@@ -191,3 +198,36 @@ def test_split_by_scene(sources, tmp_path, capsys):
     split_dataset(a, "train_pbr", {"train": 75, "val": 25}, out2)
     assert (out2 / "val" / "split_manifest.json").read_bytes() == (out / "val" / "split_manifest.json").read_bytes()
     assert main(["split", str(a), "--split", "train_pbr", "--into", "train:abc"]) == 2
+
+
+def test_renderer_and_real_image_paths_annotate_alike(tmp_path):
+    """Same poses, same annotation: the renderer's files (raster engine, no leaves or branches, so only
+    fruit hide fruit) equal what the real-image path computes from the poses alone."""
+    preset = (REPO / "scenes" / "volume.toml").read_text()
+    preset = preset.replace("count = [12, 24]", "count = [0, 0]").replace("count = [0, 2]", "count = [0, 0]")
+    (tmp_path / "no_leaves.toml").write_text(preset)
+    job = write_job(tmp_path, "bare", scenes=1, views=3, width=128, height=96, extra='engine = "raster"\n')
+    job.write_text(job.read_text().replace(str(REPO / "scenes" / "volume.toml"), str(tmp_path / "no_leaves.toml")))
+    render_job(job, progress=False)
+    dl = DatasetLayout(tmp_path / "out-bare")
+    sl = dl.scene("train_pbr", 0)
+    scene = load_scene(sl)
+    _, models = load_models(dl.models_dir())
+    hidden = 0
+    for im in scene.im_ids:
+        K = scene.camera[im]["cam_K"]
+        poses = [(g["obj_id"], g["cam_R_m2c"], g["cam_t_m2c"]) for g in scene.gt[im]]
+        assert len(poses) >= 6
+        depth, index = label_poses(K, 128, 96, poses, models)
+        got = annotate_image(K, 128, 96, poses, models, index, depth)
+        seen = np.zeros((96, 128), bool)
+        for g, inst in enumerate(got):
+            assert inst.info == scene.gt_info[im][g]
+            np.testing.assert_array_equal(inst.mask, images.load_mask(sl.mask(im, g)))
+            np.testing.assert_array_equal(inst.mask_visib, images.load_mask(sl.mask_visib(im, g)))
+            assert not (seen & inst.mask_visib).any()  # a pixel shows one fruit
+            seen |= inst.mask_visib
+            hidden += inst.info["visib_fract"] < 1.0
+        # independent: with no occluders every pixel with depth shows exactly one fruit
+        np.testing.assert_array_equal(seen, images.load_depth_raw(sl.depth(im)) > 0)
+    assert hidden > 0  # fruit do hide fruit in this scene, so the index pass mattered

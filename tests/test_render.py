@@ -9,7 +9,6 @@ import trimesh
 from pycocotools import mask as cocomask
 
 from conftest import needs_bpy, write_job
-from hwangmod.bop import gt_info as gti
 from hwangmod.bop import images, jsonio, layout, valid_poses
 from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.cli import main
@@ -18,7 +17,15 @@ from hwangmod.farm.runner import render_job
 from hwangmod.geometry import intrinsics, look_at, project
 from hwangmod.scene.assets import SceneAssets, Shape
 
-pytestmark = [needs_bpy, pytest.mark.render]
+CYCLES_MARKS = (needs_bpy, pytest.mark.render, pytest.mark.slow)
+
+
+def cycles(test):
+    """The test renders with Cycles: it needs bpy (the render extra) and takes seconds to minutes."""
+    for mark in CYCLES_MARKS:
+        test = mark(test)
+    return test
+
 
 CFG = {"width": 160, "height": 120, "samples": 8, "adaptive_threshold": 0.0, "denoiser": "none", "light_bounces": 2,
        "threads": 0, "filter_width": 0.01, "depth_scale": 0.1}
@@ -37,41 +44,59 @@ def _sphere_spec(K, W, H, R_w2c, t_w2c):
     }
 
 
-def test_sphere_depth_and_silhouette_match_geometry(tmp_path):
-    from hwangmod.raster import rasterize
-    from hwangmod.render.blender import BlenderRenderer
-
-    r = 25.0
+def _sphere_scene(tmp_path, r=25.0):
+    """A sphere of radius r (mm) at the world origin, seen off-axis by a camera with an off-centre principal
+    point; -> (assets, K, W, H, R, t)."""
     ico = trimesh.creation.icosphere(subdivisions=6, radius=r)
-    write_bop_ply(tmp_path / "obj_000001.ply", MeshData(np.asarray(ico.vertices), np.asarray(ico.faces), None))
-    assets = SceneAssets({1: Shape.load(tmp_path / "obj_000001.ply")}, {})
+    write_bop_ply(tmp_path / "sphere.ply", MeshData(np.asarray(ico.vertices), np.asarray(ico.faces), None))
+    assets = SceneAssets({1: Shape.load(tmp_path / "sphere.ply")}, {})
     W, H = CFG["width"], CFG["height"]
     K = intrinsics(150.0, 150.0, (W - 1) / 2 + 7.0, (H - 1) / 2 - 4.0)  # off-centre principal point
-    eye = np.array([40.0, -230.0, 120.0])
-    R, t = look_at(eye, [10.0, 0, 0])
-    p = BlenderRenderer(CFG)
-    p.build(_sphere_spec(K, W, H, R, t), assets)
-    passes = p.render_view({"R_w2c": R, "t_w2c": t, "cycles_seed": 3})
-    # analytic ray-sphere: ray through each pixel centre, OpenCV convention
+    R, t = look_at(np.array([40.0, -230.0, 120.0]), [10.0, 0, 0])
+    return assets, K, W, H, R, t
+
+
+def _analytic_sphere(K, W, H, R, t, r):
+    """Ray-sphere intersection through every pixel centre (OpenCV) -> (hit mask, planar depth, chord/2)."""
     c = R @ np.zeros(3) + t  # sphere centre in the camera frame
     u, v = np.meshgrid(np.arange(W), np.arange(H))
     d = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
     a = (d * d).sum(-1)
     b = -2 * (d * c).sum(-1)
     disc = b * b - 4 * a * (c @ c - r * r)
-    hit = disc >= 0
     z_true = (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a)  # ray parameter = planar z (d has z = 1)
+    return disc >= 0, z_true, np.sqrt(np.maximum(disc, 0)) / np.sqrt(a) / 2
+
+
+@pytest.mark.parametrize("engine", ["raster", pytest.param("cycles", marks=CYCLES_MARKS)])
+def test_sphere_depth_and_silhouette_match_geometry(tmp_path, engine):
+    """Both engines against the analytic sphere (icosphere facets lie up to ~0.1 mm inside it)."""
+    from hwangmod.raster import rasterize
+
+    if engine == "cycles":
+        from hwangmod.render.blender import BlenderRenderer as Engine
+    else:
+        from hwangmod.render.raster_engine import RasterEngine as Engine
+    r = 25.0
+    assets, K, W, H, R, t = _sphere_scene(tmp_path, r)
+    p = Engine(CFG)
+    p.build(_sphere_spec(K, W, H, R, t), assets)
+    passes = p.render_view({"R_w2c": R, "t_w2c": t, "cycles_seed": 3})
+    hit, z_true, half_chord = _analytic_sphere(K, W, H, R, t, r)
     vis = passes["index"] == 1
     iou = (vis & hit).sum() / (vis | hit).sum()
     assert iou > 0.97, iou
-    interior = hit & vis & (np.sqrt(np.maximum(disc, 0)) / np.sqrt(a) > 0.3 * r)
+    interior = hit & vis & (half_chord > 0.15 * r)  # away from the limb, where a pixel sees a slope
     err = np.abs(passes["depth_mm"][interior] - z_true[interior])
     assert interior.sum() > 500 and np.median(err) < 0.2 and err.max() < 1.0
-    # the amodal rasteriser reproduces the render's index pass exactly (same pixel-centre convention)
-    m = assets.models[1].mesh
-    _, idx = rasterize(K, W, H, [(m.vertices @ R.T + t, m.faces)])
-    assert (idx == 1).sum() == vis.sum() and ((idx == 1) != vis).sum() <= 2
-    assert passes["rgb"].dtype == np.uint8 and passes["rgb"][vis].std() > 3  # lit: shading varies over the sphere
+    assert (passes["depth_mm"][passes["index"] == 0] == 0).all()  # no surface, no depth
+    assert passes["rgb"].shape == (H, W, 3) and passes["rgb"].dtype == np.uint8
+    if engine == "cycles":
+        # the amodal rasteriser reproduces the render's index pass exactly (same pixel-centre convention)
+        m = assets.models[1].mesh
+        _, idx = rasterize(K, W, H, [(m.vertices @ R.T + t, m.faces)])
+        assert (idx == 1).sum() == vis.sum() and ((idx == 1) != vis).sum() <= 2
+        assert passes["rgb"][vis].std() > 3  # lit: shading varies over the sphere
 
 
 @pytest.fixture(scope="module")
@@ -82,11 +107,20 @@ def dataset(tmp_path_factory):
     return d, load_job(job), summ
 
 
+def _xywh(mask):
+    """BOP box of a mask from its pixel coordinates (w = xmax - xmin), written here independently of gt_info."""
+    ys, xs = np.nonzero(mask)
+    if not xs.size:
+        return [-1, -1, -1, -1]
+    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min()), int(ys.max() - ys.min())]
+
+
 def _scene_files(root):
     return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*"))
             if p.is_file() and ".hwangmod" not in p.parts and (p.suffix == ".json" or p.parent.name in ("mask", "mask_visib", "depth") or p.suffix == ".txt")}
 
 
+@cycles
 def test_dataset_layout_and_annotations(dataset):
     d, job, summ = dataset
     root = job.out
@@ -111,7 +145,7 @@ def test_dataset_layout_and_annotations(dataset):
                 mask = images.load_mask(sl.mask(im_id, gt_id))
                 visib = images.load_mask(sl.mask_visib(im_id, gt_id))
                 assert not (visib & ~mask).any()  # mask_visib within mask
-                assert info["px_count_visib"] == visib.sum() and info["bbox_visib"] == gti.mask_bbox(visib)
+                assert info["px_count_visib"] == visib.sum() and info["bbox_visib"] == _xywh(visib)
                 if info["px_count_visib"]:
                     # projected model vertices that land in the image fall inside the amodal mask
                     uv, z = project(K, g["cam_R_m2c"], g["cam_t_m2c"], models[g["obj_id"]].vertices)
@@ -122,7 +156,7 @@ def test_dataset_layout_and_annotations(dataset):
                     assert grown[px[ok, 1], px[ok, 0]].all()
                     # in-image part of bbox_obj matches the mask
                     bx = info["bbox_obj"]
-                    mb = gti.mask_bbox(mask)
+                    mb = _xywh(mask)
                     assert bx[0] <= mb[0] and bx[1] <= mb[1] and bx[0] + bx[2] >= mb[0] + mb[2]
                     a = anns[(im_id, g["obj_id"], int(visib.sum()))]
                     rle = cocomask.frPyObjects(a["segmentation"], *a["segmentation"]["size"])
@@ -148,6 +182,7 @@ def _render_depth(K, g, models, cam):
     return d
 
 
+@cycles
 def test_same_job_twice_is_byte_identical(dataset, tmp_path):
     d, job, _ = dataset
     job2 = load_job(job.path, out=tmp_path / "again")
@@ -157,6 +192,7 @@ def test_same_job_twice_is_byte_identical(dataset, tmp_path):
     assert [k for k in a if a[k] != b[k]] == []
 
 
+@cycles
 def test_resume_skips_complete_scenes(dataset):
     d, job, _ = dataset
     summ = render_job(job, progress=False)
@@ -164,7 +200,9 @@ def test_resume_skips_complete_scenes(dataset):
 
 
 def test_depth_noise_option(tmp_path):
-    job = write_job(tmp_path, scenes=1, views=1, width=96, height=72, samples=2, extra="[depth_noise]\nenabled = true")
+    """The [depth_noise] option writes a second, noisy depth image (the raster engine: no bpy needed)."""
+    job = write_job(tmp_path, scenes=1, views=1, width=96, height=72, samples=2,
+                    extra='engine = "raster"\n[depth_noise]\nenabled = true')
     render_job(job, progress=False)
     sl = layout.DatasetLayout(load_job(job).out).scene("train_pbr", 0)
     exact = images.load_depth(sl.depth(0), 0.1)
@@ -208,6 +246,7 @@ def test_bad_preset_and_output(tmp_path, capsys):
     assert main(["render", str(p), "--scenes", "0"]) == 2
 
 
+@cycles
 def test_cycles_dataset_validates_clean(dataset, capsys):
     """The independent validator (projection, depth at the GT pose, recomputed gt_info, COCO) finds nothing."""
     d, job, summ = dataset
@@ -216,6 +255,7 @@ def test_cycles_dataset_validates_clean(dataset, capsys):
     assert out == [out[-1]] and out[-1].startswith("0 errors, 0 warnings"), out
 
 
+@cycles
 def test_raster_engine_matches_cycles_labels(dataset, tmp_path):
     """The bpy-free raster engine writes the same annotations as Cycles (same spec, same pixel centres)."""
     d, job, summ = dataset

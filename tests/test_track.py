@@ -3,16 +3,18 @@ harvest order and modes (with and without hysteresis), MOT metrics against py-mo
 end-to-end path on a rendered sequence (scene_tracks.json -> track -> eval tracking -> frames)."""
 
 import json
+from collections import Counter
 
 import numpy as np
 import pytest
 
 from conftest import write_job
 from hwangmod.cli import main
-from hwangmod.evaluate.mot import clear_mot
+from hwangmod.evaluate.mot import clear_mot, hypotheses_from_mot, read_mot, sequence_frames, write_mot
 from hwangmod.farm.runner import render_job
 from hwangmod.track.harvest import GREEN, HARVEST, NAVIGATION, NO_FRUIT, HarvestPlanner, plan_frame
 from hwangmod.track.reference import ReferenceSort
+from hwangmod.track.run import mode_counts
 from hwangmod.track.sort import Sort, bbox_to_z
 from hwangmod.validate import validate_dataset
 
@@ -92,7 +94,8 @@ def _random_sequence(n_obj, frames, seed, drop=0.1, noise=2.0):
     return out
 
 
-@pytest.mark.parametrize("n_obj,seed,max_age,min_hits", [(5, 0, 1, 3), (20, 1, 1, 3), (30, 2, 3, 1), (50, 50, 1, 3)])
+@pytest.mark.parametrize("n_obj,seed,max_age,min_hits", [(5, 0, 1, 3), (20, 1, 1, 3), (30, 2, 3, 1),
+                                                         pytest.param(50, 50, 1, 3, marks=pytest.mark.slow)])
 def test_same_tracks_as_the_per_track_reference(n_obj, seed, max_age, min_hits):
     a, b = Sort(max_age, min_hits), ReferenceSort(max_age, min_hits)
     frames = 1600 if n_obj == 50 else 300
@@ -176,6 +179,35 @@ def test_mot_metrics_match_motmetrics():
             assert ours[k] == pytest.approx(ref[k], abs=1e-9), (trial, k)
 
 
+def test_mot_file_to_frame_hypotheses(tmp_path):
+    rows = [(1, 7, 10.0, 20.0, 30.0, 40.0, 0.9), (1, 8, 100.5, 50.25, 10.0, 12.0, 1.0), (3, 7, 12.0, 22.0, 30.0, 40.0, 0.8)]
+    p = tmp_path / "000000.txt"
+    write_mot(p, rows)
+    assert p.read_text().splitlines()[1] == "1,8,100.50,50.25,10.00,12.00,1.0000,-1,-1,-1"
+    back = read_mot(p)
+    assert back == rows
+    hyp = hypotheses_from_mot(back)
+    assert sorted(hyp) == [0, 2]  # frame = im_id + 1
+    assert hyp[0][0] == [7, 8] and hyp[2][0] == [7]
+    assert np.array_equal(hyp[0][1], [[10, 20, 40, 60], [100.5, 50.25, 110.5, 62.25]])
+    assert np.array_equal(hyp[2][1], [[12, 22, 42, 62]])
+    # against a ground truth: frame 1 has no hypothesis (a miss), frame 2 the same boxes
+    truth = {0: [(1, [10, 20, 40, 60]), (2, [100.5, 50.25, 110.5, 62.25])], 1: [(1, [11, 21, 41, 61])],
+             2: [(1, [12, 22, 42, 62])]}
+    seq = sequence_frames(truth, hyp)
+    assert seq[1][2] == [] and seq[1][3].shape == (0, 4) and seq[0][0] == [1, 2]
+    r = clear_mot(seq)
+    assert (r["num_objects"], r["num_matches"], r["num_misses"], r["num_false_positives"], r["num_switches"]) == (4, 3, 1, 0, 0)
+    assert r["num_fragmentations"] == 1 and r["mota"] == pytest.approx(0.75) and r["motp"] == pytest.approx(0.0)
+
+
+def test_mode_counts():
+    res = {0: {"modes": [{"mode": HARVEST}, {"mode": NAVIGATION}, {"mode": HARVEST}]},
+           3: {"modes": [{"mode": NO_FRUIT}]}, 4: {"modes": []}}
+    assert mode_counts(res) == {HARVEST: 2, NAVIGATION: 1, NO_FRUIT: 1}
+    assert mode_counts({}) == {}
+
+
 def _xywh(b):
     b = np.asarray(b, float).reshape(-1, 4)
     return np.column_stack([b[:, :2], b[:, 2:] - b[:, :2]])
@@ -208,13 +240,34 @@ def test_track_command_and_tracking_eval(sequence_ds, tmp_path, capsys):
                  "--render-video", str(tmp_path / "video")]) == 0
     line = capsys.readouterr().out
     assert "tracked 2 sequences, 16 frames" in line
-    modes = json.loads((out / "train_pbr" / "000000_modes.json").read_text())
-    assert len(modes) == 8 and {m["mode"] for m in modes} <= {NO_FRUIT, GREEN, HARVEST, NAVIGATION}
-    for m in modes:
-        if m["mode"] == HARVEST:
-            assert m["nearest_ripe_mm"] <= 300 and m["harvest_order"]
-            ts = [np.linalg.norm(m["tracks"][str(i)]["t_mm"]) for i in m["harvest_order"]]
-            assert ts == sorted(ts)
+    # every frame's mode and harvest order, recomputed by the rule written out here from the tracks in the
+    # file (class, t); the tracks' classes against the visible ground truth (exact GT boxes: no false track)
+    counts: dict = {}
+    for sid in (0, 1):
+        sd = sequence_ds / "train_pbr" / f"{sid:06d}"
+        gt = json.loads((sd / "scene_gt.json").read_text())
+        info = json.loads((sd / "scene_gt_info.json").read_text())
+        modes = json.loads((out / "train_pbr" / f"{sid:06d}_modes.json").read_text())
+        assert [m["im_id"] for m in modes] == list(range(8))
+        for m in modes:
+            tracks = m["tracks"]
+            im = str(m["im_id"])
+            visible = Counter(g["obj_id"] for g, i in zip(gt[im], info[im]) if i["visib_fract"] >= 0.1)
+            assert not Counter(tr["obj_id"] for tr in tracks.values()) - visible  # each track a visible fruit
+            ripe = sorted((float(np.linalg.norm(tr["t_mm"])), int(i)) for i, tr in tracks.items() if tr["obj_id"] == 1)
+            if not tracks:
+                want = NO_FRUIT
+            elif not ripe:
+                want = GREEN
+            else:
+                want = HARVEST if ripe[0][0] <= 300.0 else NAVIGATION
+            assert m["mode"] == want, (sid, m)
+            assert m["harvest_order"] == ([i for _, i in ripe] if want == HARVEST else [])
+            if ripe:
+                assert m["nearest_ripe_mm"] == pytest.approx(ripe[0][0], abs=0.02)  # t_mm has 2 decimals
+            counts[want] = counts.get(want, 0) + 1
+    assert counts.get(HARVEST) and counts.get(NAVIGATION)  # the approach crosses the 30 cm switch
+    assert line.splitlines()[0].split("modes: ")[1] == ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
     assert (tmp_path / "video" / "000000.gif").exists() and (tmp_path / "video" / "000000_000000.png").exists()
     assert main(["eval", "tracking", str(out), "--dataset", str(sequence_ds), "--split", "train_pbr", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["overall"]

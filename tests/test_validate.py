@@ -14,9 +14,10 @@ import pytest
 
 from conftest import write_job
 from hwangmod.bop import jsonio
+from hwangmod.classes import HARVEST_RANGE_MM
 from hwangmod.cli import main
 from hwangmod.farm.runner import render_job
-from hwangmod.stats import dataset_stats
+from hwangmod.stats import Hist, dataset_stats
 from hwangmod.validate import validate_dataset
 
 
@@ -278,6 +279,7 @@ def test_clean_dataset_has_no_findings(clean, capsys):
     assert rep.findings == [] and rep.images_checked == 6 and rep.instances_checked > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("corrupt,file,message", CATALOGUE, ids=[c[0].__name__[2:] for c in CATALOGUE])
 def test_corruption_is_found(ds, capsys, corrupt, file, message):
     corrupt(ds)
@@ -293,17 +295,24 @@ def test_json_output_and_sample(ds, capsys):
     c_delete_mask(ds)
     assert main(["validate", str(ds), "--json", "--sample", "1"]) == 1
     rep = json.loads(capsys.readouterr().out)
-    assert rep["errors"] >= 1 and rep["images_checked"] == 2
-    assert {"file", "severity", "message"} <= set(rep["findings"][0])
+    # --sample 1: one image in each of the 2 scenes; the deleted mask is found by the file check anyway
+    assert rep["images_checked"] == 2 and rep["images"] == 6 and rep["scenes"] == 2
+    assert {"file": f"{S0}/mask/000000_000000.png", "severity": "error", "message": "mask of gt 0 is missing"} \
+        in rep["findings"]
+    assert rep["errors"] == sum(f["severity"] == "error" for f in rep["findings"]) >= 1
+    assert rep["warnings"] == sum(f["severity"] == "warning" for f in rep["findings"])
 
 
 def test_warnings_do_not_fail(ds, capsys):
     _edit_json(ds / S0 / "scene_camera.json", lambda d: d["0"]["cam_K"].__setitem__(0, d["0"]["cam_K"][0] + 1e-3))
     (ds / S0 / "scene_gt_coco.json").unlink()
     rc = main(["validate", str(ds)])
-    out = capsys.readouterr().out
-    assert "warning" in out and "cam_K differs from camera.json" in out and "scene_gt_coco.json is missing" in out
+    lines = capsys.readouterr().out.splitlines()
     assert rc == 0
+    assert sorted(lines[:-1]) == sorted([
+        f"warning  {S0}/scene_camera.json  image 0: cam_K differs from camera.json",
+        f"warning  {S0}/scene_gt_coco.json  scene_gt_coco.json is missing (optional; make it with calc_gt_coco)"])
+    assert lines[-1].startswith("0 errors, 2 warnings in 2 scenes, 6 images")
 
 
 @pytest.mark.parametrize("argv", [["validate", "/nonexistent/ds"], ["validate", "{ds}", "--split", "nope"],
@@ -315,6 +324,7 @@ def test_cannot_run_exit_2(ds, capsys, argv):
     assert rc == 2 and err.startswith("hwangmod: error:") and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_stats_against_independent_counts(clean, tmp_path, capsys):
     st = dataset_stats(clean)["test"]
     n_img, per = 0, {1: [], 2: []}
@@ -344,9 +354,13 @@ def test_stats_against_independent_counts(clean, tmp_path, capsys):
         assert b[">=0.9"] == int(np.sum(vf >= 0.9)) and b["<0.1"] == int(np.sum((vf > 0) & (vf < 0.1)))
         assert abs(c["instances_per_image"] - len(vf) / n_img) < 1e-12
         assert sum(c["visib_hist"]["counts"]) == int(np.sum(vf > 0))
-        assert abs(c["distance_mm"]["p50"] - np.median(dists[o])) <= 5.0 + np.ptp(dists[o]) / len(dists[o])
-        assert abs(c["distance_mm"]["harvest_share"] - np.mean(np.array(dists[o]) <= 300.0)) < 1e-9 or \
-            any(abs(d - 300.0) < 5 for d in dists[o])
+        d = np.sort(dists[o])
+        # p50 is the centre of the 5 mm bin holding the ceil(n/2)-th smallest distance
+        assert abs(c["distance_mm"]["p50"] - d[int(np.ceil(0.5 * len(d))) - 1]) <= 2.5 + 1e-9
+        # 300 mm is a bin edge, so the share is exact; no distance sits on the edge, so < and <= agree
+        assert not np.any(d == HARVEST_RANGE_MM) and HARVEST_RANGE_MM == 300.0
+        assert c["distance_mm"]["harvest_share"] == pytest.approx(np.mean(d <= 300.0), abs=1e-12)
+        assert 0 < np.mean(d <= 300.0) < 1 or len(d) < 3, "fixture should straddle the harvest range"
     assert main(["stats", str(clean), "--json", "--plots", str(tmp_path / "plots")]) == 0
     js = json.loads(capsys.readouterr().out)
     assert js["test"]["classes"]["ripe"]["instances"] == st["classes"]["ripe"]["instances"]
@@ -354,3 +368,33 @@ def test_stats_against_independent_counts(clean, tmp_path, capsys):
     assert main(["stats", str(clean)]) == 0
     table = capsys.readouterr().out
     assert "ripe" in table and "unripe" in table and "inst/img" in table
+
+
+def test_hist_quantiles_and_share_against_numpy():
+    rng = np.random.default_rng(3)
+    v = rng.uniform(100.0, 700.0, 1001)
+    h = Hist(0.0, 10000.0, 5.0)
+    h.add(v[:500])
+    h.add(v[500:])
+    assert h.n == 1001 and h.sum == pytest.approx(v.sum())
+    s = np.sort(v)
+    for q in (0.05, 0.5, 0.95):
+        exact = s[int(np.ceil(q * len(s))) - 1]  # the value whose bin the quantile reports
+        assert abs(h.quantile(q) - exact) <= 2.5 + 1e-9
+        assert h.quantile(q) % 5.0 == pytest.approx(2.5)  # a bin centre
+    assert h.share_below(300.0) == pytest.approx(np.mean(v < 300.0), abs=1e-12)
+    assert Hist(0.0, 10.0, 1.0).quantile(0.5) is None and Hist(0.0, 10.0, 1.0).share_below(5.0) is None
+
+
+def test_select_splits(clean, tmp_path):
+    from hwangmod.bop.layout import DatasetLayout
+    from hwangmod.errors import HwangmodError
+
+    assert DatasetLayout(clean).select_splits() == ["test"] == DatasetLayout(clean).select_splits(["test"])
+    with pytest.raises(HwangmodError, match="split 'nope' not found \\(have: test\\)"):
+        DatasetLayout(clean).select_splits(["test", "nope"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(HwangmodError, match="no split"):
+        DatasetLayout(tmp_path / "empty").select_splits()
+    with pytest.raises(HwangmodError, match="dataset folder not found"):
+        DatasetLayout(tmp_path / "missing").select_splits()

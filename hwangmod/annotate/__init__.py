@@ -1,2 +1,8 @@
-"""Real images: camera calibration (calibrate.py), 2D–3D poses with solvePnP (pnp.py), and adding
-labelled images to a BOP split with masks rendered from the poses (label.py)."""
+"""Annotation: masks from poses, and the real-image path.
+
+Owns: the one annotator of every image, renderer or camera (masks.py: amodal and visible masks and
+gt_info from camera-frame poses, models and an instance pass); camera calibration (calibrate.py); 2D–3D
+poses with solvePnP (pnp.py); adding labelled real images to a BOP split (label.py).
+
+May import: numpy, OpenCV, hwangmod.geometry, hwangmod.raster, hwangmod.bop, hwangmod.errors (and
+hwangmod.compose for the commands in cli.py) — never scene/, render/ or farm/ (farm/runner.py calls into annotate, not the other way)."""

@@ -18,7 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import jsonio
+from hwangmod.bop.layout import CAMERA_CALIBRATION
 from hwangmod.errors import HwangmodError
 
 
@@ -114,8 +116,8 @@ def _calibrate_charuco(images, cols, rows, square_mm):
 def write_calibration(res: dict, out, depth_scale: float = 1.0) -> list[Path]:
     out = Path(out)
     jsonio.save_camera(out, res["width"], res["height"], res["K"], depth_scale)
-    side = out.with_name("camera_calibration.json")
-    side.write_text(json.dumps({"K": np.asarray(res["K"]).tolist(), "dist": np.asarray(res["dist"]).tolist(),
+    side = out.with_name(CAMERA_CALIBRATION)
+    write_text_atomic(side, json.dumps({"K": np.asarray(res["K"]).tolist(), "dist": np.asarray(res["dist"]).tolist(),
                                 "width": res["width"], "height": res["height"], "rms_px": res["rms_px"],
                                 "images": res["images"], "rejected": res["rejected"]}, indent=1))
     return [out, side]
@@ -124,7 +126,7 @@ def write_calibration(res: dict, out, depth_scale: float = 1.0) -> list[Path]:
 def load_calibration(camera_json) -> tuple[np.ndarray, np.ndarray, int, int]:
     """(K, dist, width, height) from camera.json and, when present, camera_calibration.json beside it."""
     cam = jsonio.load_camera(camera_json)
-    side = Path(camera_json).with_name("camera_calibration.json")
+    side = Path(camera_json).with_name(CAMERA_CALIBRATION)
     dist = np.zeros(5)
     if side.exists():
         dist = np.asarray(json.loads(side.read_text())["dist"], float)

@@ -5,10 +5,11 @@ POINTS.json (pixels in the original, distorted image; model points in mm in the 
     {"instances": [{"obj_id": 1, "pairs": [{"model": [x, y, z], "pixel": [u, v]}, ...]}, ...]}
 
 ``add`` undistorts the image (and its pixels) with the calibration, solves each fruit's pose
-(:mod:`hwangmod.annotate.pnp`), renders amodal masks from the poses (the same rasteriser and 3W x 3H canvas
-as rendering), resolves visible masks between the annotated fruit by depth order, and appends the image
-to ``<split>/<scene>`` with scene_camera, scene_gt, scene_gt_info, masks, COCO and valid poses rebuilt for
-the scene, then the split summary. Depth: the sensor's 16-bit depth PNG (``--depth``, in units of
+(:mod:`hwangmod.annotate.pnp`), rasterises the annotated fruit at their poses (their instance pass: visible
+masks resolved between them by depth order) and annotates the image with the renderer's annotator
+(:func:`hwangmod.annotate.masks.annotate_image`: same rasteriser, 3W x 3H canvas and gt_info rules), then
+appends it to ``<split>/<scene>`` with scene_camera, scene_gt, scene_gt_info, masks, COCO and valid poses
+rebuilt for the scene (:mod:`hwangmod.bop.writer`), then the split summary. Depth: the sensor's 16-bit depth PNG (``--depth``, in units of
 camera.json's depth_scale), or else the rendered depth of the annotated fruit (0 elsewhere).
 Only annotated fruit are known: leaves in a real image are not masked out of mask_visib.
 """
@@ -23,14 +24,13 @@ import cv2
 import numpy as np
 
 from hwangmod.annotate.calibrate import load_calibration
+from hwangmod.annotate.masks import annotate_image, label_poses
 from hwangmod.annotate.pnp import solve_pose
-from hwangmod.bop import coco as coco_mod
-from hwangmod.bop import gt_info as gti
-from hwangmod.bop import images, jsonio, layout, valid_poses
-from hwangmod.bop.ply import read_ply_strict
-from hwangmod.bop.writer import amodal_canvas, write_split_files
+from hwangmod.bop import images, jsonio, layout
+from hwangmod.bop.dataset import load_models
+from hwangmod.bop.writer import dataset_name, rebuild_scene_files, write_image, write_split_files
 from hwangmod.errors import FormatError, HwangmodError
-from hwangmod.raster import rasterize
+from hwangmod.geometry import project_cam
 
 RENDERED_DEPTH_SCALE = 0.1
 
@@ -63,16 +63,16 @@ def add_image(dataset, split: str, image, camera_json, points_json, scene_id: in
         raise HwangmodError(f"image is {rgb.shape[1]}x{rgb.shape[0]} but the camera is {W}x{H}", image)
     inst = load_points(points_json)
     models_dir = Path(models) if models else (dl.models_dir() if dl.models_info().exists() else None)
-    if models_dir is None or not (models_dir / "models_info.json").exists():
-        raise HwangmodError("no models: pass --models (a folder with models_info.json)", models_dir or dataset)
-    info = jsonio.load_models_info(models_dir / "models_info.json")
+    if models_dir is None or not (models_dir / layout.MODELS_INFO).exists():
+        raise HwangmodError(f"no models: pass --models (a folder with {layout.MODELS_INFO})", models_dir or dataset)
+    info = jsonio.load_models_info(models_dir / layout.MODELS_INFO)
     undist = np.any(dist != 0)
     if undist:
         rgb = cv2.undistort(rgb, K, dist, None, K)
     poses, reports = [], []
     for k, e in enumerate(inst):
         if e["obj_id"] not in info:
-            raise HwangmodError(f"instance {k}: obj_id {e['obj_id']} is not in {models_dir / 'models_info.json'}", points_json)
+            raise HwangmodError(f"instance {k}: obj_id {e['obj_id']} is not in {models_dir / layout.MODELS_INFO}", points_json)
         pix = e["pixel"]
         if undist:
             pix = cv2.undistortPoints(pix.reshape(-1, 1, 2), K, dist, P=K).reshape(-1, 2)
@@ -80,10 +80,8 @@ def add_image(dataset, split: str, image, camera_json, points_json, scene_id: in
         poses.append((e["obj_id"], res.R, res.t))
         reports.append({"obj_id": e["obj_id"], "rms_px": res.rms_px, "max_px": float(res.errors_px.max()),
                         "points": len(pix)})
-    meshes = {o: read_ply_strict(models_dir / layout.model_name(o)) for o in {p[0] for p in poses}}
-    posed = [meshes[o].vertices @ R.T + t for o, R, t in poses]
-    faces = [meshes[o].faces for o, _, _ in poses]
-    depth_r, index = rasterize(K, W, H, list(zip(posed, faces)))
+    _, meshes = load_models(models_dir, sorted({p[0] for p in poses}), toolkit_types=True)
+    depth_r, index = label_poses(K, W, H, poses, meshes)
     if depth is not None:
         ds = jsonio.load_camera(camera_json)["depth_scale"]
         d = images.load_depth_raw(depth)
@@ -103,47 +101,24 @@ def add_image(dataset, split: str, image, camera_json, points_json, scene_id: in
     im_id = max(sgt, default=-1) + 1
     if im_id >= 1000:
         raise HwangmodError("scene holds 1000 images: use another --scene", sl.dir)
-    gts, infos = [], []
-    for g, ((o, R, t), P, f) in enumerate(zip(poses, posed, faces)):
-        canvas, pad = amodal_canvas(K, W, H, P, f)
-        visib = index == g + 1
-        infos.append(gti.calc_gt_info(canvas, pad, visib, depth_mm))
-        gts.append({"obj_id": o, "cam_R_m2c": R, "cam_t_m2c": t})
-        images.save_mask(sl.mask(im_id, g), gti.image_silhouette(canvas, pad, visib))
-        images.save_mask(sl.mask_visib(im_id, g), visib)
-    images.save_rgb(sl.rgb(im_id), rgb)
-    images.save_depth(sl.depth(im_id), depth_mm, depth_scale, warn=False)
+    instances = annotate_image(K, W, H, poses, meshes, index, depth_mm)
+    write_image(sl, im_id, rgb, depth_mm, depth_scale, instances)
     cams[im_id] = {"cam_K": K, "depth_scale": depth_scale}
-    sgt[im_id], sinfo[im_id] = gts, infos
+    sgt[im_id], sinfo[im_id] = [i.gt for i in instances], [i.info for i in instances]
     jsonio.save_scene_camera(sl.scene_camera, cams)
     jsonio.save_scene_gt(sl.scene_gt, sgt)
     jsonio.save_scene_gt_info(sl.scene_gt_info, sinfo)
     obj_ids = sorted(info)
-    rebuild_scene_files(sl, dataset.name.replace("_", "").replace("-", "") or "real", obj_ids, W, H)
+    rebuild_scene_files(sl, dataset_name(dataset, "real"), obj_ids, W, H)
     if not dl.camera.exists():
         jsonio.save_camera(dl.camera, W, H, K, depth_scale)
-    for kind in ("models", "models_eval"):
-        src = models_dir if kind == "models" else models_dir.parent / "models_eval"
+    for kind in layout.MODEL_KINDS:  # models/ from --models, models_eval/ from its sibling folder
+        src = models_dir if kind == layout.MODEL_KINDS[0] else models_dir.parent / kind
         dst = dl.models_dir(kind)
         if src.is_dir() and not dst.exists() and src.resolve() != dst.resolve():
             shutil.copytree(src, dst)
     write_split_files(dataset, split, obj_ids)
     return {"scene_id": scene_id, "im_id": im_id, "instances": reports, "undistorted": bool(undist)}
-
-
-def rebuild_scene_files(sl: layout.SceneLayout, dataset_name: str, obj_ids, W: int, H: int) -> None:
-    """scene_gt_coco.json and valid_poses.txt of a scene from its JSON files and mask PNGs."""
-    sgt = jsonio.load_scene_gt(sl.scene_gt)
-    info = jsonio.load_scene_gt_info(sl.scene_gt_info)
-    ims = []
-    for im in sorted(sgt):
-        inst = []
-        for g, (e, i) in enumerate(zip(sgt[im], info[im])):
-            inst.append({"obj_id": e["obj_id"], "mask": images.load_mask(sl.mask(im, g)),
-                         "mask_visib": images.load_mask(sl.mask_visib(im, g)), "visib_fract": i["visib_fract"]})
-        ims.append({"im_id": im, "file_name": f"rgb/{sl.find_rgb(im).name}", "width": W, "height": H, "instances": inst})
-    jsonio.save_json(sl.scene_gt_coco, coco_mod.scene_coco(dataset_name, sl.split, obj_ids, ims))
-    valid_poses.write_valid_poses(sl.valid_poses, valid_poses.scene_flags(sgt, info, obj_ids), obj_ids)
 
 
 def check_overlays(dataset, split: str, out_dir, axis_mm: float = 30.0) -> list[Path]:
@@ -165,8 +140,8 @@ def check_overlays(dataset, split: str, out_dir, axis_mm: float = 30.0) -> list[
                 cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
                 cv2.drawContours(rgb, cs, -1, colours.get(e["obj_id"], (255, 255, 255)), 1)
                 P = np.vstack([np.zeros(3), np.eye(3) * axis_mm]) @ e["cam_R_m2c"].T + e["cam_t_m2c"]
-                if np.all(P[:, 2] > 0):
-                    uv = (P @ K.T)[:, :2] / (P @ K.T)[:, 2:3]
+                uv, z = project_cam(K, P)
+                if np.all(z > 0):
                     o = tuple(int(round(x)) for x in uv[0])
                     for k, c in enumerate(((255, 0, 0), (0, 255, 0), (0, 0, 255))):
                         cv2.line(rgb, o, tuple(int(round(x)) for x in uv[k + 1]), c, 1, cv2.LINE_AA)

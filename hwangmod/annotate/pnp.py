@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from hwangmod.errors import HwangmodError
+from hwangmod.geometry import project_cam
 
 COLLINEAR_TOL = 1e-3  # smallest/largest singular value of the centred points
 
@@ -66,6 +67,6 @@ def solve_pose(model_pts, image_pts, K, method: str = "sqpnp", where: str = "") 
     Pc = P @ R.T + t
     if np.any(Pc[:, 2] <= 0):
         raise HwangmodError(f"{w}the solved pose puts points behind the camera (mirrored or inconsistent pairs?)")
-    proj = Pc @ K.T
-    err = np.linalg.norm(proj[:, :2] / proj[:, 2:3] - p, axis=1)
+    uv, _ = project_cam(K, Pc)
+    err = np.linalg.norm(uv - p, axis=1)
     return PnPResult(R, t, err, inl)

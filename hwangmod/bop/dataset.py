@@ -2,6 +2,7 @@
 
 * :func:`load_scene` — scene_camera + scene_gt (+ scene_gt_info) of one scene folder;
 * :func:`load_models` — models_info and the model PLYs of a models folder;
+* :func:`load_min_visib_fract` — the visibility threshold a split's valid poses were made with;
 * :func:`save_scene_tracks` / :func:`load_scene_tracks` — hwangmod's tracking ground truth;
 * :func:`require_same_models` — the check that datasets being merged or mixed share their models.
 
@@ -35,9 +36,10 @@ class SceneData:
 
 def load_scene(sl: SceneLayout, gt_info: bool = True, check_rotation: bool = True) -> SceneData:
     """scene_camera.json + scene_gt.json (+ scene_gt_info.json when ``gt_info``) of one scene."""
+    camera = jsonio.load_scene_camera(sl.scene_camera)  # this order: the first bad file is the one reported
+    gt = jsonio.load_scene_gt(sl.scene_gt, check_rotation=check_rotation)
     info = jsonio.load_scene_gt_info(sl.scene_gt_info) if gt_info else None
-    return SceneData(sl, jsonio.load_scene_camera(sl.scene_camera),
-                     jsonio.load_scene_gt(sl.scene_gt, check_rotation=check_rotation), info)
+    return SceneData(sl, camera, gt, info)
 
 
 def load_models(models_dir, obj_ids=None, toolkit_types: bool = False) -> tuple[dict[int, dict], dict]:
@@ -72,6 +74,18 @@ def model_obj_ids(dl: DatasetLayout) -> list[int]:
     return sorted(jsonio.load_models_info(dl.models_info()))
 
 
+def load_min_visib_fract(dl: DatasetLayout, split: str) -> float:
+    """The ``min_visib_fract`` a split was made with, from its valid_poses_summary.json; 0.0 (the default
+    rule, visible = visib_fract > 0) when the file is absent or unreadable (validate reports a bad file)."""
+    p = dl.valid_poses_summary(split)
+    if not p.exists():
+        return 0.0
+    try:
+        return float(jsonio.load_json(p).get("min_visib_fract", 0.0))
+    except (FormatError, AttributeError, TypeError, ValueError):
+        return 0.0
+
+
 # ---------------------------------------------------------------- scene_tracks.json
 
 
@@ -103,30 +117,36 @@ def load_scene_tracks(sl: SceneLayout) -> dict | None:
 # ---------------------------------------------------------------- same models?
 
 
-def root_digests(root, camera: bool = True) -> dict[str, str]:
-    """{relative path: sha256} of the files datasets must share to be merged: every file of models/ and
-    models_eval/, and camera.json when ``camera``."""
+def shared_files(root, camera: bool = True, kinds=MODEL_KINDS) -> dict[str, Path]:
+    """{relative path: path} of the files datasets must share to be merged: every file of the model folders
+    ``kinds`` (models/ and models_eval/), and camera.json when ``camera`` (listed even when missing)."""
     dl = DatasetLayout(root)
     files = {}
     if camera:
         files[dl.camera.name] = dl.camera
-    for kind in MODEL_KINDS:
+    for kind in kinds:
         d = dl.models_dir(kind)
         if d.is_dir():
             for p in sorted(d.iterdir()):
                 if p.is_file():
                     files[f"{kind}/{p.name}"] = p
+    return files
+
+
+def root_digests(root, camera: bool = True, kinds=MODEL_KINDS) -> dict[str, str]:
+    """{relative path: sha256} of :func:`shared_files` ("" for a missing file)."""
+    files = shared_files(root, camera, kinds)
     return {k: hashlib.sha256(p.read_bytes()).hexdigest() if p.exists() else "" for k, p in files.items()}
 
 
-def require_same_models(roots, camera: bool = True) -> None:
+def require_same_models(roots, camera: bool = True, kinds=MODEL_KINDS) -> None:
     """Raise a HwangmodError naming the first file that differs between ``roots[0]`` and another root
-    (models/, models_eval/, and camera.json when ``camera``)."""
+    (the model folders ``kinds``, and camera.json when ``camera``)."""
     roots = [Path(r) for r in roots]
-    ref = root_digests(roots[0], camera)
+    ref = root_digests(roots[0], camera, kinds)
     what = "camera and models" if camera else "models"
     for r in roots[1:]:
-        other = root_digests(r, camera)
+        other = root_digests(r, camera, kinds)
         for k in sorted(set(ref) | set(other)):
             if ref.get(k) != other.get(k):
                 raise HwangmodError(f"{k} differs from {roots[0] / k} (datasets must share {what})", r / k)

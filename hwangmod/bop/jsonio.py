@@ -194,26 +194,31 @@ def save_scene_camera(path, scene_camera: dict) -> None:
 # ---------------------------------------------------------------- scene_gt.json
 
 
-def load_scene_gt(path, check_rotation: bool = True) -> dict[int, list[dict]]:
-    """{im_id: [{obj_id, cam_R_m2c 3x3, cam_t_m2c (3,) mm}, ...]}; a non-rotation R raises FormatError."""
+def _per_instance(path, parse) -> dict[int, list[dict]]:
+    """A per-image file ({im_id: [instance, ...]}) parsed with ``parse(entry, where)`` per instance."""
     content = _image_dict(load_json(path, keys_to_int=True), path)
     out = {}
     for im_id, lst in content.items():
         if not isinstance(lst, list):
             raise FormatError("expected a list of instances", path, str(im_id))
-        recs = []
-        for gt_id, e in enumerate(lst):
-            w = f"{im_id}[{gt_id}]"
-            R = _floats(_field(e, "cam_R_m2c", path, w), 9, path, f"{w}.cam_R_m2c").reshape(3, 3)
-            if check_rotation and not is_rotation(R, tol=1e-4):
-                raise FormatError("cam_R_m2c is not a rotation (orthonormal, det +1)", path, w)
-            t = _floats(_field(e, "cam_t_m2c", path, w), 3, path, f"{w}.cam_t_m2c")
-            obj_id = _number(_field(e, "obj_id", path, w), path, f"{w}.obj_id", integer=True)
-            rec = dict(e)
-            rec.update(obj_id=int(obj_id), cam_R_m2c=R, cam_t_m2c=t)
-            recs.append(rec)
-        out[im_id] = recs
+        out[im_id] = [parse(e, f"{im_id}[{gt_id}]") for gt_id, e in enumerate(lst)]
     return out
+
+
+def load_scene_gt(path, check_rotation: bool = True) -> dict[int, list[dict]]:
+    """{im_id: [{obj_id, cam_R_m2c 3x3, cam_t_m2c (3,) mm}, ...]}; a non-rotation R raises FormatError."""
+
+    def parse(e, w):
+        R = _floats(_field(e, "cam_R_m2c", path, w), 9, path, f"{w}.cam_R_m2c").reshape(3, 3)
+        if check_rotation and not is_rotation(R, tol=1e-4):
+            raise FormatError("cam_R_m2c is not a rotation (orthonormal, det +1)", path, w)
+        t = _floats(_field(e, "cam_t_m2c", path, w), 3, path, f"{w}.cam_t_m2c")
+        obj_id = _number(_field(e, "obj_id", path, w), path, f"{w}.obj_id", integer=True)
+        rec = dict(e)
+        rec.update(obj_id=int(obj_id), cam_R_m2c=R, cam_t_m2c=t)
+        return rec
+
+    return _per_instance(path, parse)
 
 
 def save_scene_gt(path, scene_gt: dict) -> None:
@@ -236,26 +241,21 @@ def save_scene_gt(path, scene_gt: dict) -> None:
 
 
 def load_scene_gt_info(path) -> dict[int, list[dict]]:
-    content = _image_dict(load_json(path, keys_to_int=True), path)
-    out = {}
-    for im_id, lst in content.items():
-        if not isinstance(lst, list):
-            raise FormatError("expected a list of instances", path, str(im_id))
-        recs = []
-        for gt_id, e in enumerate(lst):
-            w = f"{im_id}[{gt_id}]"
-            rec = {}
-            for k in ("bbox_obj", "bbox_visib"):
-                v = _field(e, k, path, w)
-                if not (isinstance(v, list) and len(v) == 4 and all(isinstance(x, int) for x in v)):
-                    raise FormatError(f"{k} must be 4 integers, got {v!r}", path, w)
-                rec[k] = list(v)
-            for k in ("px_count_all", "px_count_valid", "px_count_visib"):
-                rec[k] = int(_number(_field(e, k, path, w), path, f"{w}.{k}", integer=True))
-            rec["visib_fract"] = float(_number(_field(e, "visib_fract", path, w), path, f"{w}.visib_fract"))
-            recs.append(rec)
-        out[im_id] = recs
-    return out
+    """{im_id: [{bbox_obj, bbox_visib, px_count_all, px_count_valid, px_count_visib, visib_fract}, ...]}."""
+
+    def parse(e, w):
+        rec = {}
+        for k in ("bbox_obj", "bbox_visib"):
+            v = _field(e, k, path, w)
+            if not (isinstance(v, list) and len(v) == 4 and all(isinstance(x, int) for x in v)):
+                raise FormatError(f"{k} must be 4 integers, got {v!r}", path, w)
+            rec[k] = list(v)
+        for k in ("px_count_all", "px_count_valid", "px_count_visib"):
+            rec[k] = int(_number(_field(e, k, path, w), path, f"{w}.{k}", integer=True))
+        rec["visib_fract"] = float(_number(_field(e, "visib_fract", path, w), path, f"{w}.visib_fract"))
+        return rec
+
+    return _per_instance(path, parse)
 
 
 def save_scene_gt_info(path, gt_info: dict) -> None:

@@ -13,10 +13,16 @@ MASK_RE = re.compile(r"^(\d{6})_(\d{6})\.png$")
 
 VALID_POSES_TXT = "valid_poses.txt"
 VALID_POSES_SUMMARY = "valid_poses_summary.json"
+SCENE_CAMERA = "scene_camera.json"
+SCENE_GT = "scene_gt.json"
+SCENE_GT_INFO = "scene_gt_info.json"
+SCENE_GT_COCO = "scene_gt_coco.json"
 CAMERA_JSON = "camera.json"
 CAMERA_CALIBRATION = "camera_calibration.json"
 MODELS_INFO = "models_info.json"
 MODEL_KINDS = ("models", "models_eval")  # the model folders of a dataset (models_eval optional)
+MODELS, MODELS_EVAL = MODEL_KINDS
+MERGE_MANIFEST = "merge_manifest.json"  # hwangmod merge: where each scene came from
 SCENE_SPEC = "scene_spec.json"
 SCENE_TRACKS = "scene_tracks.json"
 TARGETS_BOP19 = "test_targets_bop19.json"
@@ -24,6 +30,7 @@ TARGETS_BOP24 = "test_targets_bop24.json"
 
 
 IMAGE_DIRS = ("rgb", "depth", "depth_noisy", "mask", "mask_visib")  # image folders of a scene
+RGB_DIR, DEPTH_DIR, DEPTH_NOISY_DIR, MASK_DIR, MASK_VISIB_DIR = IMAGE_DIRS
 
 
 def is_pbr_split(split: str) -> bool:
@@ -65,13 +72,13 @@ class DatasetLayout:
         """Distortion beside camera.json (hwangmod's own file for real images; BOP has no distortion)."""
         return self.root / CAMERA_CALIBRATION
 
-    def models_dir(self, kind: str = "models") -> Path:
+    def models_dir(self, kind: str = MODELS) -> Path:
         return self.root / kind
 
-    def model(self, obj_id: int, kind: str = "models") -> Path:
+    def model(self, obj_id: int, kind: str = MODELS) -> Path:
         return self.root / kind / model_name(obj_id)
 
-    def models_info(self, kind: str = "models") -> Path:
+    def models_info(self, kind: str = MODELS) -> Path:
         return self.root / kind / MODELS_INFO
 
     def split_dir(self, split: str) -> Path:
@@ -82,6 +89,11 @@ class DatasetLayout:
 
     def targets(self, version: str = "bop19") -> Path:
         return self.root / (TARGETS_BOP19 if version == "bop19" else TARGETS_BOP24)
+
+    @property
+    def merge_manifest(self) -> Path:
+        """hwangmod's record of a merged dataset: {split: {new scene id: {source, scene_id}}}."""
+        return self.root / MERGE_MANIFEST
 
     def scene(self, split: str, scene_id: int) -> SceneLayout:
         return SceneLayout(self.root / split / scene_name(scene_id), split)
@@ -107,11 +119,32 @@ class DatasetLayout:
         if split not in have:
             raise HwangmodError(f"split {split!r} not found (have: {', '.join(have) or 'none'})", self.root)
 
+    def select_splits(self, splits=None) -> list[str]:
+        """``splits`` after :meth:`require_split` on each, or every split when None/empty; raises a one-line
+        HwangmodError when there is no split at all (validate and stats select splits with it)."""
+        from hwangmod.errors import HwangmodError
+
+        if splits:
+            for s in splits:
+                self.require_split(s)
+            return list(splits)
+        if not self.root.is_dir():
+            raise HwangmodError("dataset folder not found", self.root)
+        have = self.splits()
+        if not have:
+            raise HwangmodError("no split with 6-digit scene folders found: not a BOP dataset?", self.root)
+        return have
+
     def scene_ids(self, split: str) -> list[int]:
         d = self.split_dir(split)
         if not d.is_dir():
             return []
         return sorted(int(s.name) for s in d.iterdir() if s.is_dir() and SCENE_DIR_RE.match(s.name))
+
+
+def _in_scene(name: str, doc: str = "") -> property:
+    """A SceneLayout property: the path of file ``name`` in the scene folder."""
+    return property(lambda self: self.dir / name, doc=f"``<scene>/{name}``" + (f": {doc}" if doc else ""))
 
 
 @dataclass(frozen=True)
@@ -135,56 +168,35 @@ class SceneLayout:
     def json(self, name: str) -> Path:
         return self.dir / name
 
-    @property
-    def scene_camera(self) -> Path:
-        return self.dir / "scene_camera.json"
+    scene_camera = _in_scene(SCENE_CAMERA)
+    scene_gt = _in_scene(SCENE_GT)
+    scene_gt_info = _in_scene(SCENE_GT_INFO)
+    scene_gt_coco = _in_scene(SCENE_GT_COCO)
 
-    @property
-    def scene_gt(self) -> Path:
-        return self.dir / "scene_gt.json"
-
-    @property
-    def scene_gt_info(self) -> Path:
-        return self.dir / "scene_gt_info.json"
-
-    @property
-    def scene_gt_coco(self) -> Path:
-        return self.dir / "scene_gt_coco.json"
-
-    @property
-    def valid_poses(self) -> Path:
-        return self.dir / VALID_POSES_TXT
-
-    @property
-    def scene_spec(self) -> Path:
-        """hwangmod's sampled SceneSpec (re-renderable), beside the BOP files."""
-        return self.dir / SCENE_SPEC
-
-    @property
-    def scene_tracks(self) -> Path:
-        """Track ids of a sequence scene (hwangmod's tracking ground truth)."""
-        return self.dir / SCENE_TRACKS
+    valid_poses = _in_scene(VALID_POSES_TXT)
+    scene_spec = _in_scene(SCENE_SPEC, "hwangmod's sampled SceneSpec (re-renderable), beside the BOP files")
+    scene_tracks = _in_scene(SCENE_TRACKS, "track ids of a sequence scene (hwangmod's tracking ground truth)")
 
     def image_dir(self, kind: str) -> Path:
         """One of :data:`IMAGE_DIRS` (rgb, depth, depth_noisy, mask, mask_visib)."""
         return self.dir / kind
 
     def rgb(self, im_id: int) -> Path:
-        return self.dir / "rgb" / image_name(im_id, self.rgb_ext)
+        return self.dir / RGB_DIR / image_name(im_id, self.rgb_ext)
 
     def find_rgb(self, im_id: int) -> Path:
         """The rgb file as the toolkit looks for it: .jpg first, then .png."""
         for ext in ("jpg", "png"):
-            p = self.dir / "rgb" / image_name(im_id, ext)
+            p = self.dir / RGB_DIR / image_name(im_id, ext)
             if p.exists():
                 return p
         return self.rgb(im_id)
 
     def depth(self, im_id: int, noisy: bool = False) -> Path:
-        return self.dir / ("depth_noisy" if noisy else "depth") / image_name(im_id, "png")
+        return self.dir / (DEPTH_NOISY_DIR if noisy else DEPTH_DIR) / image_name(im_id, "png")
 
     def mask(self, im_id: int, gt_id: int) -> Path:
-        return self.dir / "mask" / mask_name(im_id, gt_id)
+        return self.dir / MASK_DIR / mask_name(im_id, gt_id)
 
     def mask_visib(self, im_id: int, gt_id: int) -> Path:
-        return self.dir / "mask_visib" / mask_name(im_id, gt_id)
+        return self.dir / MASK_VISIB_DIR / mask_name(im_id, gt_id)

@@ -7,6 +7,7 @@ bop24: one entry per image that has at least one such instance.
 from __future__ import annotations
 
 from hwangmod.bop.jsonio import save_json
+from hwangmod.bop.layout import DatasetLayout
 
 TARGET_MIN_VISIB = 0.1
 
@@ -31,7 +32,7 @@ def targets_bop24(scenes: dict[int, tuple[dict, dict]]) -> list[dict]:
 
 
 def write_targets(root, scenes) -> None:
-    from pathlib import Path
-
-    save_json(Path(root) / "test_targets_bop19.json", targets_bop19(scenes))
-    save_json(Path(root) / "test_targets_bop24.json", targets_bop24(scenes))
+    """Both target files at the dataset root; ``scenes``: {scene_id: (scene_gt, scene_gt_info)}."""
+    dl = DatasetLayout(root)
+    save_json(dl.targets("bop19"), targets_bop19(scenes))
+    save_json(dl.targets("bop24"), targets_bop24(scenes))

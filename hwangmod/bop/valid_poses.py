@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hwangmod.atomic import write_text_atomic
 from hwangmod.bop.jsonio import save_json
 from hwangmod.classes import class_name
 from hwangmod.errors import FormatError
@@ -44,7 +45,8 @@ def format_valid_poses(flags: dict[int, list[int]], obj_ids) -> str:
 
 
 def write_valid_poses(path, flags, obj_ids) -> None:
-    Path(path).write_text(format_valid_poses(flags, obj_ids), encoding="ascii")
+    """Write valid_poses.txt atomically (labelling rewrites it inside a live scene folder)."""
+    write_text_atomic(path, format_valid_poses(flags, obj_ids), encoding="ascii")
 
 
 def read_valid_poses(path) -> tuple[list[int], dict[int, list[int]]]:

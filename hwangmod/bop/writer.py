@@ -1,130 +1,151 @@
-"""Write one rendered scene as a BOP scene folder, and the split-level files that derive from scenes.
+"""Write BOP files from already-computed annotations: image files, a scene folder, the split-level files.
 
-Annotation (numpy/OpenCV, no bpy): visible masks from the renderer's instance pass (exact: a leaf touching
-a fruit does not count as fruit) or, optionally, the toolkit's depth test (delta mm); amodal masks by
-rasterising each fruit at its pose within a canvas padded by one image size on every side (the toolkit's
-3W x 3H; only the object's projected box is rasterised), with the same pixel-centre convention as the render.
-A pixel the renderer saw as the fruit is part of its silhouette, so mask_visib is a subset of mask.
+Only writing: the annotations (masks, gt_info) come from :mod:`hwangmod.annotate.masks`, the images from
+a renderer or a camera. Units as in the files: mm, OpenCV camera frame, depth in mm (stored as uint16 x
+depth_scale), masks bool (H, W). Every argument is explicit (no job spec): callers (farm/runner.py,
+annotate/label.py, compose.py, farm/merge.py) pass what they know.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hwangmod.atomic import copy_atomic
 from hwangmod.bop import coco as coco_mod
-from hwangmod.bop import gt_info as gti
 from hwangmod.bop import images, jsonio, layout, targets, valid_poses
-from hwangmod.bop.dataset import save_scene_tracks
-from hwangmod.geometry import transform
-from hwangmod.raster import rasterize, silhouette
 
 
-def fruit_pose_in_camera(fruit: dict, view: dict):
-    R_w2c, t_w2c = np.asarray(view["R_w2c"], float), np.asarray(view["t_w2c"], float)
-    return R_w2c @ fruit["R"], R_w2c @ fruit["t"] + t_w2c
+@dataclass
+class Instance:
+    """One annotated instance (gt_id = its position in the image's list).
 
-
-def amodal_canvas(K, width: int, height: int, verts_cam, faces):
-    """Silhouette within the toolkit's 3W x 3H canvas, rasterised only over the object's projected box.
-
-    Returns (mask_canvas, pad): canvas pixel (0, 0) is image pixel (-pad_x, -pad_y).
+    ``R``/``t``: model-to-camera pose (3x3, mm); ``mask``: the in-image amodal mask; ``mask_visib``: the
+    visible mask (both bool (H, W)); ``info``: the scene_gt_info entry.
     """
-    K = np.asarray(K, float)
-    z = verts_cam[:, 2]
-    front = z > 1e-6
-    if not front.any():
-        return np.zeros((1, 1), bool), (0, 0)
-    u = K[0, 0] * verts_cam[front, 0] / z[front] + K[0, 1] * verts_cam[front, 1] / z[front] + K[0, 2]
-    v = K[1, 1] * verts_cam[front, 1] / z[front] + K[1, 2]
-    x0 = int(np.clip(np.floor(u.min()) - 1, -width, 2 * width - 1))
-    x1 = int(np.clip(np.ceil(u.max()) + 1, -width, 2 * width - 1))
-    y0 = int(np.clip(np.floor(v.min()) - 1, -height, 2 * height - 1))
-    y1 = int(np.clip(np.ceil(v.max()) + 1, -height, 2 * height - 1))
-    Kc = K.copy()
-    Kc[0, 2] -= x0
-    Kc[1, 2] -= y0
-    return silhouette(Kc, x1 - x0 + 1, y1 - y0 + 1, verts_cam, faces), (-x0, -y0)
+
+    obj_id: int
+    R: np.ndarray
+    t: np.ndarray
+    mask: np.ndarray
+    mask_visib: np.ndarray
+    info: dict
+
+    @property
+    def gt(self) -> dict:
+        """The scene_gt entry."""
+        return {"obj_id": self.obj_id, "cam_R_m2c": self.R, "cam_t_m2c": self.t}
 
 
-def annotate_view(spec: dict, view: dict, passes: dict, assets, annotate_cfg: dict):
-    """-> (gt list, gt_info list, masks [(mask, mask_visib)]) for one view."""
-    im = spec["image"]
-    K, W, H = np.asarray(im["K"], float), im["width"], im["height"]
-    depth = passes["depth_mm"]
-    gts, infos, masks = [], [], []
-    for i, f in enumerate(spec["fruits"]):
-        R, t = fruit_pose_in_camera(f, view)
-        m = assets.models[f["obj_id"]].mesh
-        vc = transform(R, t, m.vertices)
-        canvas, pad = amodal_canvas(K, W, H, vc, m.faces)
-        if annotate_cfg.get("visibility", "instance") == "depth_test":
-            dgt, _ = rasterize(K, W, H, [(vc, m.faces)])
-            visib = gti.visib_mask_depth_test(depth, dgt, K, annotate_cfg.get("delta_mm", 15.0))
-        else:
-            visib = passes["index"] == i + 1
-        gts.append({"obj_id": f["obj_id"], "cam_R_m2c": R, "cam_t_m2c": t})
-        infos.append(gti.calc_gt_info(canvas, pad, visib, depth))
-        masks.append((gti.image_silhouette(canvas, pad, visib), visib))
-    return gts, infos, masks
+@dataclass
+class View:
+    """One image of a scene: RGB (H,W,3) uint8, depth (H,W) mm (0 = invalid), its instances, the world
+    extrinsics (``R_w2c``, ``t_w2c`` mm; None for images without a world frame) and optional noisy depth."""
+
+    rgb: np.ndarray
+    depth_mm: np.ndarray
+    instances: list[Instance]
+    R_w2c: np.ndarray | None = None
+    t_w2c: np.ndarray | None = None
+    depth_noisy_mm: np.ndarray | None = None
 
 
-def write_scene(scene_dir, split: str, dataset: str, spec: dict, views_passes, assets, job) -> tuple[dict, dict]:
-    """Write every file of a scene into ``scene_dir`` (a temporary folder the caller renames)."""
-    from hwangmod.scene.spec import save_spec
+def dataset_name(root, default: str) -> str:
+    """The COCO 'dataset' name of a dataset folder: its name without '_' and '-' (``default`` if empty)."""
+    return Path(root).name.replace("_", "").replace("-", "") or default
 
+
+def write_image(sl: layout.SceneLayout, im_id: int, rgb, depth_mm, depth_scale: float, instances,
+                depth_noisy_mm=None) -> None:
+    """rgb/, depth/ (+ depth_noisy/), mask/ and mask_visib/ files of one image (depth clipped, not wrapped)."""
+    images.save_rgb(sl.rgb(im_id), rgb)
+    images.save_depth(sl.depth(im_id), depth_mm, depth_scale, warn=False)
+    if depth_noisy_mm is not None:
+        images.save_depth(sl.depth(im_id, noisy=True), depth_noisy_mm, depth_scale, warn=False)
+    for gt_id, inst in enumerate(instances):
+        images.save_mask(sl.mask(im_id, gt_id), inst.mask)
+        images.save_mask(sl.mask_visib(im_id, gt_id), inst.mask_visib)
+
+
+def coco_image(sl: layout.SceneLayout, im_id: int, width: int, height: int, instances, rgb=None) -> dict:
+    """One image entry of :func:`hwangmod.bop.coco.scene_coco`; ``instances``: [(obj_id, mask, mask_visib,
+    visib_fract)]; ``rgb``: the image file (default: the split's rgb path)."""
+    rgb = sl.rgb(im_id) if rgb is None else Path(rgb)
+    return {"im_id": im_id, "file_name": rgb.relative_to(sl.dir).as_posix(), "width": width,
+            "height": height, "instances": [{"obj_id": o, "mask": m, "mask_visib": v, "visib_fract": f}
+                                            for o, m, v, f in instances]}
+
+
+def write_scene_derived(sl: layout.SceneLayout, dataset: str, obj_ids, scene_gt: dict, scene_info: dict,
+                        coco_images: list[dict], min_visib_fract: float = 0.0) -> None:
+    """scene_gt_coco.json and valid_poses.txt of a scene."""
+    jsonio.save_json(sl.scene_gt_coco, coco_mod.scene_coco(dataset, sl.split, obj_ids, coco_images))
+    flags = valid_poses.scene_flags(scene_gt, scene_info, obj_ids, min_visib_fract)
+    valid_poses.write_valid_poses(sl.valid_poses, flags, obj_ids)
+
+
+def write_scene(scene_dir, split: str, dataset: str, K, depth_scale: float, views: list[View], obj_ids,
+                min_visib_fract: float = 0.0) -> tuple[dict, dict]:
+    """Write every BOP file of a scene into ``scene_dir`` (a temporary folder the caller renames): images,
+    masks, scene_camera/scene_gt/scene_gt_info, COCO and valid poses. Image ids are the views' order.
+    -> (scene_gt, scene_gt_info) as written."""
     sl = layout.SceneLayout(scene_dir, split)
-    im = spec["image"]
-    ds = job.render["depth_scale"]
     scene_camera, scene_gt, scene_info, coco_images = {}, {}, {}, []
-    for im_id, (view, passes) in enumerate(zip(spec["views"], views_passes)):
-        gts, infos, masks = annotate_view(spec, view, passes, assets, job.annotate)
-        scene_camera[im_id] = {"cam_K": im["K"], "depth_scale": ds, "cam_R_w2c": view["R_w2c"], "cam_t_w2c": view["t_w2c"]}
-        scene_gt[im_id], scene_info[im_id] = gts, infos
-        images.save_rgb(sl.rgb(im_id), passes["rgb"])
-        images.save_depth(sl.depth(im_id), passes["depth_mm"], ds, warn=False)
-        if "depth_noisy_mm" in passes:
-            images.save_depth(sl.depth(im_id, noisy=True), passes["depth_noisy_mm"], ds, warn=False)
-        for gt_id, (mask, visib) in enumerate(masks):
-            images.save_mask(sl.mask(im_id, gt_id), mask)
-            images.save_mask(sl.mask_visib(im_id, gt_id), visib)
-        coco_images.append({
-            "im_id": im_id, "file_name": f"rgb/{sl.rgb(im_id).name}", "width": im["width"], "height": im["height"],
-            "instances": [{"obj_id": g["obj_id"], "mask": m, "mask_visib": v, "visib_fract": inf["visib_fract"]}
-                          for g, (m, v), inf in zip(gts, masks, infos)],
-        })
-    obj_ids = sorted(assets.models)
+    for im_id, v in enumerate(views):
+        scene_camera[im_id] = {"cam_K": K, "depth_scale": depth_scale, "cam_R_w2c": v.R_w2c, "cam_t_w2c": v.t_w2c}
+        scene_gt[im_id] = [i.gt for i in v.instances]
+        scene_info[im_id] = [i.info for i in v.instances]
+        write_image(sl, im_id, v.rgb, v.depth_mm, depth_scale, v.instances, v.depth_noisy_mm)
+        h, w = v.depth_mm.shape
+        coco_images.append(coco_image(sl, im_id, w, h, [(i.obj_id, i.mask, i.mask_visib, i.info["visib_fract"])
+                                                        for i in v.instances]))
     jsonio.save_scene_camera(sl.scene_camera, scene_camera)
     jsonio.save_scene_gt(sl.scene_gt, scene_gt)
     jsonio.save_scene_gt_info(sl.scene_gt_info, scene_info)
-    jsonio.save_json(sl.scene_gt_coco, coco_mod.scene_coco(dataset, split, obj_ids, coco_images))
-    flags = valid_poses.scene_flags(scene_gt, scene_info, obj_ids, job.annotate["min_visib_fract"])
-    valid_poses.write_valid_poses(sl.valid_poses, flags, obj_ids)
-    save_spec(sl.scene_spec, spec)
-    if spec.get("sequence"):
-        save_scene_tracks(sl, spec["sequence"]["trajectory"], scene_gt, [f["obj_id"] for f in spec["fruits"]])
+    write_scene_derived(sl, dataset, sorted(obj_ids), scene_gt, scene_info, coco_images, min_visib_fract)
     return scene_gt, scene_info
 
 
-def finalize_split(root, split: str, job, obj_ids) -> dict:
-    """Rebuild the derived files from the complete scene folders: camera.json, models/ + models_eval/,
-    then :func:`write_split_files`. Every file is written atomically with content that depends only on
-    the scene folders, so two shards finishing at once may both run it safely."""
+def rebuild_scene_files(sl: layout.SceneLayout, dataset: str, obj_ids, width: int, height: int) -> None:
+    """scene_gt_coco.json and valid_poses.txt of a scene from its JSON files and mask PNGs (after images
+    were appended or copied in)."""
+    sgt = jsonio.load_scene_gt(sl.scene_gt)
+    info = jsonio.load_scene_gt_info(sl.scene_gt_info)
+    ims = []
+    for im in sorted(sgt):
+        inst = [(e["obj_id"], images.load_mask(sl.mask(im, g)), images.load_mask(sl.mask_visib(im, g)), i["visib_fract"])
+                for g, (e, i) in enumerate(zip(sgt[im], info[im]))]
+        ims.append(coco_image(sl, im, width, height, inst, sl.find_rgb(im)))
+    write_scene_derived(sl, dataset, obj_ids, sgt, info, ims)
+
+
+def copy_models(dl: layout.DatasetLayout, kind: str, src, obj_ids) -> None:
+    """``src``'s PLYs of ``obj_ids`` and their models_info records into the dataset's ``kind`` folder
+    (models or models_eval), every file atomically; nothing when ``src`` is not a folder."""
+    src = Path(src)
+    if not src.is_dir():
+        return
+    dst = dl.models_dir(kind)
+    dst.mkdir(parents=True, exist_ok=True)
+    for o in obj_ids:
+        copy_atomic(src / layout.model_name(o), dst / layout.model_name(o))
+    info = jsonio.load_models_info(src / layout.MODELS_INFO)
+    jsonio.save_models_info(dl.models_info(kind), {o: info[o] for o in obj_ids})
+
+
+def finalize_split(root, split: str, obj_ids, width: int, height: int, K, depth_scale: float, models_dirs: dict,
+                   min_visib_fract: float = 0.0) -> dict:
+    """Rebuild the derived files from the complete scene folders: camera.json, the model folders
+    (``models_dirs``: {kind: source folder}, see :func:`copy_models`), then :func:`write_split_files`.
+    Every file is written atomically with content that depends only on the inputs and the scene folders,
+    so two shards finishing at once may both run it safely."""
     dl = layout.DatasetLayout(root)
-    K = job.K()
-    jsonio.save_camera(dl.camera, job.render["width"], job.render["height"], K, job.render["depth_scale"])
-    for kind, src in (("models", job.job["models"]), ("models_eval", job.job["models_eval"])):
-        src = Path(src)
-        if src.is_dir():
-            dst = dl.models_dir(kind)
-            dst.mkdir(parents=True, exist_ok=True)
-            for o in obj_ids:
-                copy_atomic(src / layout.model_name(o), dst / layout.model_name(o))
-            info = jsonio.load_models_info(src / layout.MODELS_INFO)
-            jsonio.save_models_info(dl.models_info(kind), {o: info[o] for o in obj_ids})
-    return write_split_files(root, split, obj_ids, job.annotate["min_visib_fract"])
+    jsonio.save_camera(dl.camera, width, height, K, depth_scale)
+    for kind, src in models_dirs.items():
+        copy_models(dl, kind, src, obj_ids)
+    return write_split_files(root, split, obj_ids, min_visib_fract)
 
 
 def write_split_files(root, split: str, obj_ids, min_visib_fract: float = 0.0) -> dict:

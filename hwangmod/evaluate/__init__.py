@@ -1,9 +1,16 @@
 """Evaluation: pose errors (ADD, ADD-S, MSSD, MSPD, VSD, re, te, proj), BOP19 average recall, the paper's
-accuracy tables, ripeness confusion and (in :mod:`hwangmod.evaluate.mot`) tracking metrics.
+accuracy tables, ripeness confusion, tracking metrics and the tracking files (:mod:`hwangmod.evaluate.mot`),
+and the ``hwangmod eval`` command (:mod:`hwangmod.evaluate.cli`).
 
-Units: poses in mm (R 3x3, t (3,)), K in pixels, errors in mm / degrees / pixels. The pose-error
-definitions follow the BOP toolkit's ``pose_error.py``; see docs/evaluate.md.
+Units: poses in mm (R 3x3, t (3,)), K in pixels, errors in mm / degrees / pixels, boxes [x1, y1, x2, y2] px
+(:mod:`hwangmod.boxes`). The pose-error definitions follow the BOP toolkit's ``pose_error.py``; see
+docs/evaluate.md. May import numpy, scipy, hwangmod.boxes / geometry / raster / classes / errors and
+hwangmod.bop; never hwangmod.track (track imports evaluate) nor torch.
 """
 
-from hwangmod.evaluate.pose_error import add, adi, mspd, mssd, proj, re, te, vsd  # noqa: F401
-from hwangmod.evaluate.results import load_results, save_results  # noqa: F401
+from hwangmod.lazy import lazy_exports
+
+__getattr__, __dir__ = lazy_exports(__name__, {
+    **dict.fromkeys(("add", "adi", "mspd", "mssd", "proj", "re", "te", "vsd"), "pose_error"),
+    "load_results": "results", "save_results": "results",
+})

@@ -1,5 +1,7 @@
 """Ground truth of one split as the evaluators need it: per image K, depth scale and GT instances,
-targets (test_targets_bop19.json when present, else the toolkit's rule on gt_info), model points."""
+targets (test_targets_bop19.json when present, else the toolkit's rule on gt_info), model points.
+
+Files are read through :mod:`hwangmod.bop.dataset` (load_scene, load_models); units as in BOP (mm, px)."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from hwangmod.bop import dataset as bop_dataset
 from hwangmod.bop import jsonio, layout, targets
 
 
@@ -40,14 +43,11 @@ class SplitGT:
 
 
 def load_models(root: Path) -> dict[int, Model]:
-    from hwangmod.bop.ply import read_ply_strict
-
-    dl = layout.DatasetLayout(root)
-    kind = "models_eval" if dl.models_info("models_eval").exists() else "models"
-    info = jsonio.load_models_info(dl.models_info(kind))
+    """{obj_id: Model} of the dataset's evaluation models (models_eval/ when present, else models/)."""
+    info, meshes = bop_dataset.load_models(bop_dataset.eval_models_dir(layout.DatasetLayout(root)))
     out = {}
-    for o, rec in info.items():
-        m = read_ply_strict(dl.model(o, kind), toolkit_types=False)
+    for o, m in meshes.items():
+        rec = info[o]
         sym = bool(rec.get("symmetries_continuous") or rec.get("symmetries_discrete"))
         out[o] = Model(m.vertices, m.faces, float(rec["diameter"]), sym, rec, cKDTree(m.vertices))
     return out
@@ -60,14 +60,12 @@ def load_split(root, split: str) -> SplitGT:
     cam = jsonio.load_camera(dl.camera)
     images, scenes = {}, {}
     for sid in dl.scene_ids(split):
-        sl = dl.scene(split, sid)
-        cams = jsonio.load_scene_camera(sl.scene_camera)
-        sgt = jsonio.load_scene_gt(sl.scene_gt)
-        info = jsonio.load_scene_gt_info(sl.scene_gt_info)
-        scenes[sid] = (sgt, info)
-        for im, gts in sgt.items():
-            images[(sid, im)] = {"K": cams[im]["cam_K"], "depth_scale": cams[im]["depth_scale"], "gts": gts,
-                                 "infos": info[im]}
+        sc = bop_dataset.load_scene(dl.scene(split, sid))
+        scenes[sid] = (sc.gt, sc.gt_info)
+        for im, gts in sc.gt.items():
+            c = sc.camera[im]
+            images[(sid, im)] = {"K": c["cam_K"], "depth_scale": c["depth_scale"], "gts": gts,
+                                 "infos": sc.gt_info[im]}
     tp = dl.targets("bop19")
     tg = jsonio.load_targets(tp) if split.startswith("test") and tp.exists() else targets.targets_bop19(scenes)
     return SplitGT(root, split, images, tg, load_models(root), cam["width"], cam["height"])

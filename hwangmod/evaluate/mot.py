@@ -11,14 +11,27 @@ switch; unmatched objects are misses (FN), unmatched hypotheses false positives 
   that maximises the frames they match (IoU >= 0.5).
 
 Input per sequence: ``{frame: (gt_ids, gt_boxes (N,4) [x1,y1,x2,y2], hyp_ids, hyp_boxes (M,4))}``.
+
+Also the tracking files both sides share (``hwangmod track`` writes them, ``hwangmod eval tracking`` reads
+them), so that evaluation never imports the tracker:
+
+* MOT Challenge text files ``frame,id,x,y,w,h,score,-1,-1,-1`` (frame = im_id + 1, px; :func:`write_mot`,
+  :func:`read_mot`, one per scene at :func:`mot_path`) and their per-frame hypotheses
+  (:func:`hypotheses_from_mot`);
+* the tracking ground truth of a split (:func:`gt_tracks`: track id = gt_id + 1, the projected GT model box
+  of every fruit with visib_fract >= 0.1), and :func:`evaluate_tracking`, which puts both together.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from hwangmod.track.sort import iou_matrix
+from hwangmod.bop.targets import TARGET_MIN_VISIB
+from hwangmod.boxes import iou_matrix, projected_box
+from hwangmod.errors import FormatError
 
 MAX_D = 0.5  # 1 − IoU
 
@@ -117,3 +130,74 @@ def combine(per_seq: dict) -> dict:
                motp=msum / tot["num_matches"] if tot["num_matches"] else float("nan"),
                idf1=2 * tot["idtp"] / (n + h) if n + h else float("nan"))
     return tot
+
+
+# ---------------------------------------------------------------- tracking files and ground truth
+
+
+def mot_path(out_dir, split: str, scene_id: int) -> Path:
+    """The MOT file of one scene under a ``hwangmod track --out`` folder."""
+    return Path(out_dir) / split / f"{scene_id:06d}.txt"
+
+
+def write_mot(path, rows) -> None:
+    """rows [(frame, id, x, y, w, h, score)] -> a MOT Challenge text file (px with 2 decimals)."""
+    Path(path).write_text("".join(f"{f},{i},{x:.2f},{y:.2f},{w:.2f},{h:.2f},{s:.4f},-1,-1,-1\n"
+                                  for f, i, x, y, w, h, s in rows))
+
+
+def read_mot(path) -> list[tuple]:
+    """MOT file -> [(frame, id, x, y, w, h, score)]; a malformed line is a FormatError with its number."""
+    path = Path(path)
+    if not path.exists():
+        raise FormatError("file not found", path)
+    rows = []
+    for n, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        f = line.split(",")
+        try:
+            rows.append((int(float(f[0])), int(float(f[1])), *(float(x) for x in f[2:7])))
+        except (ValueError, IndexError):
+            raise FormatError(f"line {n}: expected frame,id,x,y,w,h,score,...", path) from None
+    return rows
+
+
+def hypotheses_from_mot(rows) -> dict[int, tuple[list[int], np.ndarray]]:
+    """Parsed MOT rows -> {im_id: (track ids, boxes (M,4) [x1, y1, x2, y2] px)}, im_id = frame − 1,
+    rows of a frame in file order."""
+    by_im: dict = {}
+    for f, i, x, y, w, h, *_ in rows:
+        by_im.setdefault(int(f) - 1, []).append((int(i), [x, y, x + w, y + h]))
+    return {im: ([i for i, _ in v], np.array([b for _, b in v], float).reshape(-1, 4)) for im, v in by_im.items()}
+
+
+def gt_tracks(gt) -> dict[int, dict[int, list]]:
+    """{scene: {im_id: [(track_id, box [x1,y1,x2,y2], obj_id, t), ...]}} of the fruit with visib_fract
+    >= 0.1 of a :class:`~hwangmod.evaluate.data.SplitGT`; track_id = gt_id + 1, box the projected model box
+    (:func:`hwangmod.boxes.projected_box`), t = cam_t_m2c (mm)."""
+    out: dict = {}
+    for (sid, im), img in sorted(gt.images.items()):
+        rows = []
+        for g_id, (g, inf) in enumerate(zip(img["gts"], img["infos"])):
+            if inf["visib_fract"] >= TARGET_MIN_VISIB:
+                box = projected_box(img["K"], g["cam_R_m2c"], g["cam_t_m2c"], gt.models[g["obj_id"]].pts)
+                if box is not None:  # a visible fruit is in front of the camera: always true
+                    rows.append((g_id + 1, box, g["obj_id"], g["cam_t_m2c"]))
+        out.setdefault(sid, {})[im] = rows
+    return out
+
+
+def sequence_frames(truth: dict, hyp: dict) -> dict:
+    """One scene's ground truth ``{im_id: [(track_id, box, ...)]}`` (a :func:`gt_tracks` value) and
+    hypotheses (:func:`hypotheses_from_mot`) -> the per-frame input of :func:`clear_mot` over the GT frames."""
+    none = ([], np.zeros((0, 4)))
+    return {im: ([r[0] for r in rows], np.array([r[1] for r in rows], float).reshape(-1, 4), *hyp.get(im, none))
+            for im, rows in truth.items()}
+
+
+def evaluate_tracking(gt, tracks_dir) -> dict[int, dict]:
+    """{scene: :func:`clear_mot` metrics} of the MOT files under ``tracks_dir`` (a ``hwangmod track --out``
+    folder) against the tracking ground truth of ``gt`` (a SplitGT); :func:`combine` gives the total."""
+    return {sid: clear_mot(sequence_frames(truth, hypotheses_from_mot(read_mot(mot_path(tracks_dir, gt.split, sid)))))
+            for sid, truth in sorted(gt_tracks(gt).items())}

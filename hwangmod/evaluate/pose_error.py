@@ -1,7 +1,9 @@
 """Pose errors as the BOP toolkit's ``pose_error.py`` defines them, plus vectorised batch versions.
 
 Poses: R (3x3), t (3,) in mm, model -> camera (OpenCV frame); ``pts`` model points (N,3) in mm, normally
-the models_eval vertices; K 3x3 in pixels. ``syms``: the (R, t) list of :func:`symmetry_transforms`.
+the models_eval vertices; K 3x3 in pixels. Points are posed with :func:`hwangmod.geometry.transform` and
+projected with :func:`hwangmod.geometry.project_cam` (the rasteriser's arithmetic); the batched MSPD
+keeps its own homogeneous form, vectorised over the symmetries. ``syms``: the (R, t) list of :func:`symmetry_transforms`.
 """
 
 from __future__ import annotations
@@ -9,16 +11,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from hwangmod.boxes import projected_box_cam
+from hwangmod.geometry import project_cam, transform
+
 MAX_SYM_DISC_STEP = 0.01  # the toolkit's default: continuous symmetries in ceil(pi / 0.01) = 315 steps
-
-
-def _pose(R, t, pts):
-    return np.asarray(pts, float) @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3)
 
 
 def add(R_e, t_e, R_g, t_g, pts) -> float:
     """Average distance of corresponding model points (mm)."""
-    return float(np.linalg.norm(_pose(R_e, t_e, pts) - _pose(R_g, t_g, pts), axis=1).mean())
+    return float(np.linalg.norm(transform(R_e, t_e, pts) - transform(R_g, t_g, pts), axis=1).mean())
 
 
 def adi(R_e, t_e, R_g, t_g, pts, tree: cKDTree | None = None) -> float:
@@ -29,7 +30,7 @@ def adi(R_e, t_e, R_g, t_g, pts, tree: cKDTree | None = None) -> float:
     """
     pts = np.asarray(pts, float)
     tree = tree or cKDTree(pts)
-    q = (_pose(R_g, t_g, pts) - np.asarray(t_e, float).reshape(1, 3)) @ np.asarray(R_e, float)
+    q = (transform(R_g, t_g, pts) - np.asarray(t_e, float).reshape(1, 3)) @ np.asarray(R_e, float)
     return float(tree.query(q, k=1)[0].mean())
 
 
@@ -44,14 +45,10 @@ def te(t_e, t_g) -> float:
     return float(np.linalg.norm(np.asarray(t_g, float).ravel() - np.asarray(t_e, float).ravel()))
 
 
-def _project(K, P):
-    uv = P @ np.asarray(K, float).T
-    return uv[:, :2] / uv[:, 2:3]
-
-
 def proj(R_e, t_e, R_g, t_g, K, pts) -> float:
     """Mean 2D distance of the projected model points (px)."""
-    return float(np.linalg.norm(_project(K, _pose(R_e, t_e, pts)) - _project(K, _pose(R_g, t_g, pts)), axis=1).mean())
+    uv_e, uv_g = project_cam(K, transform(R_e, t_e, pts))[0], project_cam(K, transform(R_g, t_g, pts))[0]
+    return float(np.linalg.norm(uv_e - uv_g, axis=1).mean())
 
 
 def _axis_rotation(angle, axis):
@@ -121,7 +118,7 @@ def mssd(R_e, t_e, R_g, t_g, pts, syms, sp=None) -> float:
     pts = np.asarray(pts, float)
     sp = sym_points(pts, syms) if sp is None else sp
     Rg = np.asarray(R_g, float)
-    q = (_pose(R_e, t_e, pts) - np.asarray(t_g, float).reshape(1, 3)) @ Rg  # T_e p in the GT model frame
+    q = (transform(R_e, t_e, pts) - np.asarray(t_g, float).reshape(1, 3)) @ Rg  # T_e p in the GT model frame
     return _min_over_syms(lambda si, pi: np.linalg.norm(sp[si][:, pi] - q[pi][None], axis=-1), len(sp), len(pts))
 
 
@@ -130,7 +127,7 @@ def mspd(R_e, t_e, R_g, t_g, K, pts, syms, sp=None) -> float:
     pts = np.asarray(pts, float)
     sp = sym_points(pts, syms) if sp is None else sp
     K = np.asarray(K, float)
-    pe_ = _project(K, _pose(R_e, t_e, pts))
+    pe_ = project_cam(K, transform(R_e, t_e, pts))[0]
     M = K @ np.asarray(R_g, float)
     c = K @ np.asarray(t_g, float).ravel()
 
@@ -189,7 +186,7 @@ def vsd(R_e, t_e, R_g, t_g, depth_test_mm, K, mesh, diameter: float, delta: floa
     H, W = depth_test_mm.shape
     K = np.asarray(K, float)
     v, f = mesh
-    win = _window(K, W, H, [_pose(R_e, t_e, v), _pose(R_g, t_g, v)])
+    win = _window(K, W, H, [transform(R_e, t_e, v), transform(R_g, t_g, v)])
     if win is None:
         return [1.0] * len(taus)
     x0, y0, x1, y1 = win
@@ -197,8 +194,8 @@ def vsd(R_e, t_e, R_g, t_g, depth_test_mm, K, mesh, diameter: float, delta: floa
     Kc[0, 2] -= x0
     Kc[1, 2] -= y0
     w, h = x1 - x0 + 1, y1 - y0 + 1
-    d_est, _ = rasterize(Kc, w, h, [(_pose(R_e, t_e, v), f)])
-    d_gt, _ = rasterize(Kc, w, h, [(_pose(R_g, t_g, v), f)])
+    d_est, _ = rasterize(Kc, w, h, [(transform(R_e, t_e, v), f)])
+    d_gt, _ = rasterize(Kc, w, h, [(transform(R_g, t_g, v), f)])
     dt = np.asarray(depth_test_mm, float)[y0:y1 + 1, x0:x1 + 1]
     dist_test, dist_gt, dist_est = (depth_to_distance(x, Kc) for x in (dt, d_gt, d_est))
     visib_gt = visib_mask_depth_test(dt, d_gt, Kc, delta)
@@ -215,17 +212,14 @@ def vsd(R_e, t_e, R_g, t_g, depth_test_mm, K, mesh, diameter: float, delta: floa
 
 
 def _window(K, W, H, posed):
-    us, vs = [], []
-    for P in posed:
-        P = P[P[:, 2] > 1e-6]
-        if len(P):
-            uv = _project(K, P)
-            us += [uv[:, 0].min(), uv[:, 0].max()]
-            vs += [uv[:, 1].min(), uv[:, 1].max()]
-    if not us:
+    """Pixel window (x0, y0, x1, y1), inclusive, covering the projected boxes of the camera-frame point
+    sets ``posed`` plus one pixel, clipped to the image; None when nothing is in front or in the image."""
+    bs = [b for b in (projected_box_cam(K, P) for P in posed) if b is not None]
+    if not bs:
         return None
-    x0, x1 = max(0, int(np.floor(min(us))) - 1), min(W - 1, int(np.ceil(max(us))) + 1)
-    y0, y1 = max(0, int(np.floor(min(vs))) - 1), min(H - 1, int(np.ceil(max(vs))) + 1)
+    b = np.array(bs)
+    x0, x1 = max(0, int(np.floor(b[:, 0].min())) - 1), min(W - 1, int(np.ceil(b[:, 2].max())) + 1)
+    y0, y1 = max(0, int(np.floor(b[:, 1].min())) - 1), min(H - 1, int(np.ceil(b[:, 3].max())) + 1)
     if x1 < x0 or y1 < y0:
         return None
     return x0, y0, x1, y1

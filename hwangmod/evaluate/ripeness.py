@@ -1,10 +1,12 @@
 """``hwangmod eval ripeness``: is each fruit found, and is its ripeness right?
 
 Detections (rows of a BOP19 results CSV, class = obj_id) and GT fruit (instances with visib_fract >= 0.1,
-the targets rule; less visible ones are ignored, as in BOP24) are compared by the 2D IoU of their projected model boxes (the box of the model's
-points projected at the pose). Per image, detections in decreasing score are matched greedily to the
-unmatched GT of highest IoU >= ``iou``, whatever the class; then the matched pairs give the ripe/unripe
-confusion matrix, unmatched GT are *missed* and unmatched detections *spurious*.
+the targets rule; less visible ones are ignored, as in BOP24) are compared by the 2D IoU of their
+projected model boxes (:func:`hwangmod.boxes.projected_box`, the box training targets and tracking use too;
+a pose with no model point in front of the camera has no box and matches nothing). Per image, detections
+in decreasing score are matched greedily to the unmatched GT of highest IoU >= ``iou``, whatever the
+class; then the matched pairs give the ripe/unripe confusion matrix, unmatched GT are *missed* and
+unmatched detections *spurious*.
 Recall_c = correct_c / GT_c; precision_c = correct_c / detections labelled c; accuracy = correct / matched
 (the paper's recognition rate), per class and per scene.
 """
@@ -13,28 +15,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from hwangmod.bop.targets import TARGET_MIN_VISIB
+from hwangmod.boxes import iou_matrix, projected_box
 from hwangmod.classes import class_name
 from hwangmod.evaluate.data import SplitGT
 
-MIN_VISIB = 0.1
+MIN_VISIB = TARGET_MIN_VISIB  # GT fruit less visible than this are ignored (the targets rule)
+NO_BOX = np.full(4, np.nan)  # the box of a pose with no model point in front of the camera: IoU 0 with all
 
 
-def projected_box(K, R, t, pts) -> np.ndarray:
-    P = pts @ np.asarray(R).T + np.asarray(t).ravel()
-    P = P[P[:, 2] > 1e-6]
-    if len(P) == 0:
-        return np.array([0.0, 0.0, 0.0, 0.0])
-    uv = P @ np.asarray(K).T
-    uv = uv[:, :2] / uv[:, 2:3]
-    return np.array([uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max(), uv[:, 1].max()])
-
-
-def box_iou(a, b) -> float:
-    iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = iw * ih
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
+def _box(K, R, t, pts) -> np.ndarray:
+    b = projected_box(K, R, t, pts)
+    return NO_BOX if b is None else b
 
 
 def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float = 0.0) -> dict:
@@ -51,18 +43,18 @@ def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float =
         K = img["K"]
         # every GT fruit can take a detection; those below MIN_VISIB are "ignored": a detection matched to
         # one is neither correct nor spurious, and missing them costs nothing
-        gts = [(g["obj_id"], projected_box(K, g["cam_R_m2c"], g["cam_t_m2c"], gt.models[g["obj_id"]].pts),
+        gts = [(g["obj_id"], _box(K, g["cam_R_m2c"], g["cam_t_m2c"], gt.models[g["obj_id"]].pts),
                 inf["visib_fract"] >= MIN_VISIB) for g, inf in zip(img["gts"], img["infos"]) if g["obj_id"] in idx]
         ds = sorted(dets.get(key, []), key=lambda r: -r["score"])
         used = set()
         sc = per_scene.setdefault(key[0], {"fruit": 0, "found": 0, "correct": 0})
         sc["fruit"] += sum(e for _, _, e in gts)
-        for d in ds:
-            box = projected_box(K, d["R"], d["t"], gt.models[d["obj_id"]].pts)
+        ious = iou_matrix([_box(K, d["R"], d["t"], gt.models[d["obj_id"]].pts) for d in ds], [gb for _, gb, _ in gts])
+        for d, row in zip(ds, ious):
             best, best_key = None, None
-            for j, (_, gb, eligible) in enumerate(gts):
+            for j, (_, _, eligible) in enumerate(gts):
                 if j not in used:
-                    v = box_iou(box, gb)
+                    v = row[j]
                     if v >= iou and (best_key is None or (eligible, v) > best_key):
                         best, best_key = j, (eligible, v)
             if best is None:

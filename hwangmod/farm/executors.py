@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from hwangmod.errors import HwangmodError, require
 from hwangmod.farm.job import JobSpec, load_job
@@ -121,7 +122,7 @@ def run_local(args: JobArgs, workers: int, restart_every: int = 50, max_restarts
 def _tail(path) -> str:
     """The last non-empty line a shard process wrote to its log."""
     try:
-        lines = [ln for ln in open(path, "rb").read()[-4096:].decode(errors="replace").splitlines() if ln.strip()]
+        lines = [ln for ln in Path(path).read_bytes()[-4096:].decode(errors="replace").splitlines() if ln.strip()]
     except OSError:
         return ""
     return lines[-1].strip() if lines else ""

@@ -13,6 +13,7 @@ from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
 from hwangmod.scene.presets import load_preset
+from hwangmod.scene.spec import SamplingInputs
 
 D435_FX = 615.0  # colour stream at 640x480
 
@@ -95,6 +96,13 @@ class JobSpec:
 
         c = self.camera
         return intrinsics(c["fx"], c["fy"], c["cx"], c["cy"])
+
+    def sampling(self) -> SamplingInputs:
+        """What the scene sampler takes from this job: seed, views per scene, image size, K and the
+        ``[sequence]`` settings (None unless sequences are enabled)."""
+        seq = self.sequence if self.sequence and self.sequence.get("enabled") else None
+        return SamplingInputs(seed=int(self.job["seed"]), views=int(self.job["views"]), width=int(self.render["width"]),
+                              height=int(self.render["height"]), K=self.K(), sequence=dict(seq) if seq else None)
 
 
 def _resolve(base: Path, p: str) -> str:

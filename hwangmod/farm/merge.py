@@ -1,40 +1,52 @@
 """``hwangmod merge OUT DIR...``: merge BOP datasets rendered into separate folders into one.
 
 Scene folders are renumbered consecutively per split, in the order the sources are given (then by scene
-id); camera.json and every model file must be byte-identical across sources (else the merge refuses);
-the split summaries and test targets are rebuilt; ``merge_manifest.json`` records where each scene came
-from. Each scene is copied (or hard-linked with ``link=True``) into a temporary folder and renamed into
-place, so an interrupted merge leaves no half scene. OUT must not exist yet (or be empty).
+id); the camera file and every model file must be byte-identical across sources (else the merge refuses,
+:func:`hwangmod.bop.dataset.require_same_models`); the split summaries and test targets are rebuilt; the
+merge manifest (:attr:`DatasetLayout.merge_manifest`) records where each scene came from. Each scene is
+copied (or hard-linked with ``link=True``) into a temporary folder and renamed into place, so an
+interrupted merge leaves no half scene. OUT must not exist yet (or be empty).
 """
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 from pathlib import Path
 
+from hwangmod.atomic import copy_atomic, temp_path
 from hwangmod.bop import jsonio, layout
+from hwangmod.bop.dataset import model_obj_ids, require_same_models, shared_files
 from hwangmod.bop.writer import write_split_files
 from hwangmod.errors import HwangmodError
 
 
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+def _require_dataset(root: Path) -> None:
+    """A source must have the camera file and models' models_info (what a merged dataset is built from)."""
+    dl = layout.DatasetLayout(root)
+    if not dl.camera.exists() or not dl.models_info().exists():
+        need = f"{dl.camera.name} and {dl.models_info().relative_to(root)}"
+        raise HwangmodError(f"not a BOP dataset (needs {need})", root)
 
 
-def _fileset(root: Path) -> dict[str, str]:
-    files = {"camera.json": root / "camera.json"}
-    for kind in ("models", "models_eval"):
-        d = root / kind
-        if d.is_dir():
-            for p in sorted(d.iterdir()):
-                if p.is_file():
-                    files[f"{kind}/{p.name}"] = p
-    missing = [k for k in ("camera.json",) if not files[k].exists()]
-    if missing or not (root / "models" / "models_info.json").exists():
-        raise HwangmodError("not a BOP dataset (needs camera.json and models/models_info.json)", root)
-    return {k: _digest(p) for k, p in files.items()}
+def _copy_scene(src: Path, dst: Path, link: bool) -> None:
+    """Copy (or hard-link) one scene folder to ``dst`` through a temporary folder renamed into place."""
+    tmp = temp_path(dst)
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        shutil.copytree(src, tmp, copy_function=os.link if link else shutil.copy2)
+        os.replace(tmp, dst)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _min_visib_fract(dl: layout.DatasetLayout, split: str, seen: dict[str, float]) -> None:
+    """Record a source split's min_visib_fract in ``seen``; refuse one that differs from earlier sources'."""
+    summ = dl.valid_poses_summary(split)
+    if summ.exists():
+        v = float(jsonio.load_json(summ).get("min_visib_fract", 0.0))
+        if seen.setdefault(split, v) != v:
+            raise HwangmodError(f"min_visib_fract {v} differs from the other sources' {seen[split]}", summ)
 
 
 def merge(out, sources, link: bool = False) -> dict:
@@ -49,39 +61,27 @@ def merge(out, sources, link: bool = False) -> dict:
         raise HwangmodError("output folder exists and is not empty (merge writes a new dataset)", out)
     if any(out.resolve() == s.resolve() for s in sources):
         raise HwangmodError("output folder is one of the sources", out)
-    ref = _fileset(sources[0])
-    for s in sources[1:]:
-        other = _fileset(s)
-        for k in sorted(set(ref) | set(other)):
-            if ref.get(k) != other.get(k):
-                raise HwangmodError(f"{k} differs from {sources[0] / k} (datasets must share camera and models)", s / k)
+    for s in sources:
+        _require_dataset(s)
+    require_same_models(sources, camera=True)
     out.mkdir(parents=True, exist_ok=True)
-    for rel in ref:
-        (out / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(sources[0] / rel, out / rel)
-    copy = os.link if link else shutil.copy2
+    for rel, src in shared_files(sources[0], camera=True).items():
+        copy_atomic(src, out / rel)
     manifest, counts = {}, {}
     min_vf: dict[str, float] = {}
     for s in sources:
         dl = layout.DatasetLayout(s)
         for split in dl.splits():
-            summ = s / split / layout.VALID_POSES_SUMMARY
-            if summ.exists():
-                v = float(jsonio.load_json(summ).get("min_visib_fract", 0.0))
-                if min_vf.setdefault(split, v) != v:
-                    raise HwangmodError(f"min_visib_fract {v} differs from the other sources' {min_vf[split]}", summ)
+            _min_visib_fract(dl, split, min_vf)
             (out / split).mkdir(exist_ok=True)
             for sid in dl.scene_ids(split):
                 new = counts.get(split, 0)
                 counts[split] = new + 1
-                dst = out / split / layout.scene_name(new)
-                tmp = out / split / f".tmp-merge-{new:06d}"
-                shutil.rmtree(tmp, ignore_errors=True)
-                shutil.copytree(s / split / layout.scene_name(sid), tmp, copy_function=copy)
-                os.replace(tmp, dst)
+                _copy_scene(dl.scene(split, sid).dir, out / split / layout.scene_name(new), link)
                 manifest.setdefault(split, {})[new] = {"source": str(s.resolve()), "scene_id": sid}
-    obj_ids = sorted(jsonio.load_models_info(out / "models" / "models_info.json"))
+    merged = layout.DatasetLayout(out)
+    obj_ids = model_obj_ids(merged)
     for split in counts:
         write_split_files(out, split, obj_ids, min_vf.get(split, 0.0))
-    jsonio.save_json(out / "merge_manifest.json", manifest)
+    jsonio.save_json(merged.merge_manifest, manifest)
     return {"output": str(out), "scenes": counts, "sources": len(sources)}

@@ -1,5 +1,9 @@
 """Render a job scene by scene: sample -> build -> render views -> annotate -> write -> rename.
 
+The glue between the job spec and the job-free layers: the sampler (scene/), the renderer (render/), the
+annotator (:func:`hwangmod.annotate.masks.annotate_image`) and the BOP writer (:mod:`hwangmod.bop.writer`)
+take explicit arguments that this module reads from the job.
+
 Mapping: job scene k is BOP scene folder ``<split>/<k:06d>`` with image ids 0..views-1 (one job scene per
 folder, so a folder never exceeds 1000 images and shards never share a folder). A scene is written into
 ``<split>/.tmp-<k:06d>-<pid>/`` and renamed into place when complete; it is complete exactly when its
@@ -24,12 +28,16 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod.annotate.masks import DEFAULT_DELTA_MM, annotate_image
+from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import layout
-from hwangmod.bop.writer import finalize_split, write_scene
+from hwangmod.bop.dataset import save_scene_tracks
+from hwangmod.bop.writer import View, finalize_split, write_scene
 from hwangmod.classes import NAME_TO_OBJ_ID
 from hwangmod.errors import HwangmodError
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.shards import shard_scenes
+from hwangmod.geometry import model_to_camera
 
 TMP_PREFIX = ".tmp-"
 STATE_DIR = ".hwangmod"
@@ -145,7 +153,7 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
         bar.close()
     if finalize is True or (finalize == "auto" and len(complete_scenes(spec)) == j["scenes"]):
         t = time.perf_counter()
-        finalize_split(root, split, spec, obj_ids)
+        _finalize(spec, obj_ids)
         summ.finalized = True
         summ.stages["finalize"] += time.perf_counter() - t
     summ.seconds = time.perf_counter() - t_start
@@ -157,9 +165,16 @@ def finalize_job(job, out=None, scenes=None, seed=None) -> RenderSummary:
     spec = job if isinstance(job, JobSpec) else load_job(job, out=out, scenes=scenes, seed=seed)
     if not (spec.out / spec.job["split"]).is_dir():
         raise HwangmodError("nothing rendered yet", spec.out / spec.job["split"])
-    finalize_split(spec.out, spec.job["split"], spec, job_obj_ids(spec))
+    _finalize(spec, job_obj_ids(spec))
     n = len(complete_scenes(spec))
     return RenderSummary(str(spec.out), spec.job["split"], spec.job["scenes"], scenes_skipped=n, finalized=True)
+
+
+def _finalize(spec: JobSpec, obj_ids) -> dict:
+    r = spec.render
+    return finalize_split(spec.out, spec.job["split"], obj_ids, r["width"], r["height"], spec.K(), r["depth_scale"],
+                          dict(zip(layout.MODEL_KINDS, (spec.job["models"], spec.job["models_eval"]))),
+                          spec.annotate["min_visib_fract"])
 
 
 def _record_done(root, split, k, t0, views, shard):
@@ -167,9 +182,7 @@ def _record_done(root, split, k, t0, views, shard):
     (d / "done").mkdir(parents=True, exist_ok=True)
     rec = {"scene": k, "images": views, "started": t0, "finished": time.time(), "host": socket.gethostname(),
            "pid": os.getpid(), "shard": list(shard) if shard else None}
-    tmp = d / "done" / f".{k:06d}.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps(rec))
-    os.replace(tmp, d / "done" / f"{k:06d}.json")
+    write_text_atomic(d / "done" / f"{k:06d}.json", json.dumps(rec))
     (d / "failed" / f"{k:06d}.txt").unlink(missing_ok=True)
 
 
@@ -179,7 +192,7 @@ def _record_failure(root, split, k, exc):
     frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
     where = f" ({Path(frame.filename).name}:{frame.lineno})" if frame else ""
     line = f"{type(exc).__name__}: {exc}{where}".replace("\n", " ")
-    (d / f"{k:06d}.txt").write_text(line + "\n")
+    write_text_atomic(d / f"{k:06d}.txt", line + "\n")
     print(f"hwangmod: scene {k} failed: {line}", file=sys.stderr)
 
 
@@ -195,9 +208,8 @@ def make_renderer(render_cfg: dict):
 
 
 def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene):
-    j = spec.job
     t = time.perf_counter()
-    scene = sample_scene(spec.preset, spec, assets, k)
+    scene = sample_scene(spec.preset, spec.sampling(), assets, k)
     summ.stages["sample"] += time.perf_counter() - t
     t = time.perf_counter()
     renderer.build(scene, assets)
@@ -220,7 +232,7 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
         shutil.rmtree(tmp)
     tmp.mkdir()
     try:
-        write_scene(tmp, j["split"], j["dataset"], scene, passes, assets, spec)
+        _write_scene(tmp, spec, scene, passes, assets)
         try:
             os.replace(tmp, split_dir / layout.scene_name(k))
         except OSError:
@@ -231,6 +243,38 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     summ.stages["annotate+write"] += time.perf_counter() - t
+
+
+def fruit_poses(fruits, view) -> list[tuple]:
+    """[(obj_id, R_m2c, t_m2c)] of a SceneSpec's fruit in a view's camera frame (mm)."""
+    return [(f["obj_id"], *model_to_camera(view["R_w2c"], view["t_w2c"], f["R"], f["t"])) for f in fruits]
+
+
+def annotate_views(scene: dict, passes: list[dict], models: dict, annotate_cfg: dict) -> list[View]:
+    """The writer's views of a rendered scene: each view's fruit annotated from its passes (rgb, depth_mm,
+    index, optional depth_noisy_mm); ``models``: {obj_id: MeshData}; ``annotate_cfg``: the job's [annotate]."""
+    im = scene["image"]
+    K, W, H = np.asarray(im["K"], float), im["width"], im["height"]
+    out = []
+    for view, p in zip(scene["views"], passes):
+        inst = annotate_image(K, W, H, fruit_poses(scene["fruits"], view), models, p["index"], p["depth_mm"],
+                              annotate_cfg.get("visibility", "instance"), annotate_cfg.get("delta_mm", DEFAULT_DELTA_MM))
+        out.append(View(p["rgb"], p["depth_mm"], inst, view["R_w2c"], view["t_w2c"], p.get("depth_noisy_mm")))
+    return out
+
+
+def _write_scene(tmp: Path, spec: JobSpec, scene: dict, passes: list[dict], assets) -> None:
+    """Annotate and write one scene folder, its SceneSpec and (for a sequence) its track ids."""
+    from hwangmod.scene.spec import save_spec
+
+    j = spec.job
+    views = annotate_views(scene, passes, {o: s.mesh for o, s in assets.models.items()}, spec.annotate)
+    write_scene(tmp, j["split"], j["dataset"], scene["image"]["K"], spec.render["depth_scale"], views,
+                sorted(assets.models), spec.annotate["min_visib_fract"])
+    sl = layout.SceneLayout(tmp, j["split"])
+    save_spec(sl.scene_spec, scene)
+    if scene.get("sequence"):
+        save_scene_tracks(sl, scene["sequence"]["trajectory"], range(len(views)), [f["obj_id"] for f in scene["fruits"]])
 
 
 class _NoBar:

@@ -6,14 +6,14 @@ shortest principal axis (a citrus fruit's stem axis) along +Z. Nothing is writte
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from hwangmod.bop.jsonio import load_models_info, save_models_info
-from hwangmod.bop.layout import model_name
+from hwangmod.bop.layout import MODELS, MODELS_EVAL, MODELS_INFO, DatasetLayout, model_name
 from hwangmod.bop.ply import MeshData, vertex_normals, write_bop_ply
 from hwangmod.errors import MeshError
 from hwangmod.mesh.info import model_info
@@ -22,24 +22,29 @@ from hwangmod.mesh.io import load_mesh
 # Plausible fruit size (largest bounding-box extent) in mm for unit auto-detection.
 FRUIT_MM = (20.0, 250.0)
 UNIT_TO_MM = {"mm": 1.0, "cm": 10.0, "m": 1000.0}
+# Floating fragments: connected components whose bounding-box diagonal is below this % of the mesh's.
+FRAGMENT_PERCENT = 20
 
 
-@dataclass
+@dataclass(frozen=True)
 class PrepareReport:
+    """What ``prepare`` did to one scan, built once every step has worked. Counts are of the triangulated
+    mesh (before: as read; after: the written model); ``diameter_mm`` is the written model's (mm)."""
+
     input: str
     faces_before: int
     vertices_before: int
-    faces_after: int = 0
-    vertices_after: int = 0
-    components_removed: int = 0
-    holes_before: int = 0
-    holes_closed: int = 0
-    watertight: bool = False
-    units: str = "mm"
-    units_auto: bool = True
-    scale_to_mm: float = 1.0
-    diameter_mm: float = 0.0
-    outputs: list[str] = field(default_factory=list)
+    faces_after: int
+    vertices_after: int
+    components_removed: int
+    holes_before: int
+    holes_closed: int
+    watertight: bool
+    units: str
+    units_auto: bool
+    scale_to_mm: float
+    diameter_mm: float
+    outputs: list[str]
 
     def lines(self) -> list[str]:
         return [
@@ -155,7 +160,7 @@ def pca_rotation(vertices, faces) -> np.ndarray:
 def prepare(
     path,
     obj_id: int = 1,
-    out_dir="models",
+    out_dir=MODELS,
     target_faces: int = 5000,
     units: str = "auto",
     align: str = "pca",
@@ -163,16 +168,40 @@ def prepare(
     symmetric_z: bool = True,
     eval_dir=None,
 ) -> PrepareReport:
-    """Clean one scan and write ``obj_{obj_id:06d}.ply`` + models_info.json (and models_eval/)."""
+    """Clean one scan and write its BOP model ``obj_{obj_id:06d}.ply`` and models_info entry into
+    ``out_dir``, and the resampled evaluation model into ``eval_dir`` (default: the sibling eval folder)."""
     if target_faces < 4:
         raise MeshError(f"--target-faces must be at least 4, got {target_faces}")
     if units not in ("auto", *UNIT_TO_MM):
         raise MeshError(f"unknown units '{units}'")
     mesh = load_mesh(path)
-    rep = PrepareReport(str(path), mesh.n_faces, mesh.n_vertices)
-    v, f = mesh.vertices, mesh.faces
+    v, f, removed, holes_before, holes_closed = _clean(mesh.vertices, mesh.faces, path)
+    v, f = _simplify(v, f, target_faces, path)
+    units_auto = units == "auto"
+    if units_auto:
+        units = detect_units(float((v.max(0) - v.min(0)).max()), path)
+    v, src_v = _model_frame(v, f, mesh.vertices, UNIT_TO_MM[units], align)
 
-    # 1. clean the dense scan
+    # 4. colour (nearest original vertex) and normals
+    colors = None if mesh.colors is None else mesh.colors[cKDTree(src_v).query(v)[1]]
+    out = MeshData(v, f, colors, vertex_normals(v, f))
+    import trimesh
+
+    watertight = bool(trimesh.Trimesh(v, f, process=False).is_watertight)
+    info = model_info(v, symmetric_z=symmetric_z)
+    outputs = _write(out_dir, eval_dir, obj_id, out, info, binary, symmetric_z)
+    return PrepareReport(
+        input=str(path), faces_before=mesh.n_faces, vertices_before=mesh.n_vertices, faces_after=int(len(f)),
+        vertices_after=int(len(v)), components_removed=removed, holes_before=holes_before,
+        holes_closed=holes_closed, watertight=watertight, units=units, units_auto=units_auto,
+        scale_to_mm=UNIT_TO_MM[units], diameter_mm=info["diameter"], outputs=outputs,
+    )
+
+
+def _clean(v, f, path) -> tuple[np.ndarray, np.ndarray, int, int, int]:
+    """1. Clean the dense scan: duplicates, degenerate faces, floating fragments (components spanning less
+    than FRAGMENT_PERCENT of the bounding-box diagonal), non-manifold parts; close holes.
+    -> (v, f, components removed, holes before closing, holes closed)."""
     ms = _to_meshset(v, f, None)  # colours are transferred back by nearest neighbour at the end
     ms.meshing_remove_duplicate_vertices()
     ms.meshing_remove_duplicate_faces()
@@ -182,18 +211,19 @@ def prepare(
         raise MeshError("every face is degenerate (zero area): nothing left to repair", path)
     v, f = _from_meshset(ms)
     comps_before = n_components(f, len(v))
-    ms.meshing_remove_connected_component_by_diameter(mincomponentdiag=ml_percentage(20))
+    ms.meshing_remove_connected_component_by_diameter(mincomponentdiag=ml_percentage(FRAGMENT_PERCENT))
     ms.meshing_repair_non_manifold_edges()
     ms.meshing_repair_non_manifold_vertices()
     v, f = _from_meshset(ms)
-    rep.components_removed = int(comps_before - n_components(f, len(v)))
-    rep.holes_before = n_holes(f)
+    removed = int(comps_before - n_components(f, len(v)))
+    holes_before = n_holes(f)
     ms.meshing_close_holes(maxholesize=max(30, int(np.sqrt(len(f)) * 4)), selfintersection=False)
     v, f = _from_meshset(ms)
-    rep.holes_closed = rep.holes_before - n_holes(f)
-    src_v, src_c = mesh.vertices, mesh.colors
+    return v, f, removed, holes_before, holes_before - n_holes(f)
 
-    # 2. simplify to the face budget
+
+def _simplify(v, f, target_faces: int, path) -> tuple[np.ndarray, np.ndarray]:
+    """2. Simplify to the face budget (fast-simplification), then repair and re-close what it opened."""
     if len(f) > target_faces:
         import fast_simplification
 
@@ -213,16 +243,14 @@ def prepare(
             raise MeshError(f"could not reach the face budget ({len(f)} > {target_faces})", path)
     if len(f) == 0:
         raise MeshError("simplification left no faces", path)
+    return v, f
 
-    # 3. units -> mm, centre, align, centre again (bbox centre of the final frame)
-    extent = float((v.max(0) - v.min(0)).max())
-    if units == "auto":
-        units = detect_units(extent, path)
-    else:
-        rep.units_auto = False
-    rep.units, rep.scale_to_mm = units, UNIT_TO_MM[units]
-    v = v * rep.scale_to_mm
-    src_v = src_v * rep.scale_to_mm
+
+def _model_frame(v, f, src_v, scale_to_mm: float, align: str) -> tuple[np.ndarray, np.ndarray]:
+    """3. Units -> mm, centre, align (``pca``: see :func:`pca_rotation`), centre again (bbox centre of the
+    final frame). ``src_v`` (the scan's own vertices, for the colour transfer) moves with the model."""
+    v = v * scale_to_mm
+    src_v = src_v * scale_to_mm
     centre = (v.min(0) + v.max(0)) / 2
     v, src_v = v - centre, src_v - centre
     if align == "pca":
@@ -230,22 +258,13 @@ def prepare(
         v, src_v = v @ Rm.T, src_v @ Rm.T
         c2 = (v.min(0) + v.max(0)) / 2
         v, src_v = v - c2, src_v - c2
+    return v, src_v
 
-    # 4. colour (nearest original vertex) and normals
-    colors = None
-    if src_c is not None:
-        colors = src_c[cKDTree(src_v).query(v)[1]]
-    out = MeshData(v, f, colors, vertex_normals(v, f))
-    rep.faces_after, rep.vertices_after = int(len(f)), int(len(v))
-    import trimesh
 
-    rep.watertight = bool(trimesh.Trimesh(v, f, process=False).is_watertight)
-    info = model_info(v, symmetric_z=symmetric_z)
-    rep.diameter_mm = info["diameter"]
-
-    # 5. write (model, eval model, models_info in both folders)
+def _write(out_dir, eval_dir, obj_id: int, out: MeshData, info: dict, binary: bool, symmetric_z: bool) -> list[str]:
+    """5. Write the model, the evaluation model and their models_info entries; -> the paths written."""
     out_dir = Path(out_dir)
-    eval_dir = Path(eval_dir) if eval_dir else out_dir.parent / "models_eval"
+    eval_dir = Path(eval_dir) if eval_dir else DatasetLayout(out_dir.parent).models_dir(MODELS_EVAL)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
         eval_dir.mkdir(parents=True, exist_ok=True)
@@ -254,10 +273,11 @@ def prepare(
     ev = eval_model(out)
     write_bop_ply(out_dir / model_name(obj_id), out, binary=binary)
     write_bop_ply(eval_dir / model_name(obj_id), ev, binary=binary)
-    for d, m in ((out_dir, out), (eval_dir, ev)):
-        update_models_info(d / "models_info.json", obj_id, model_info(m.vertices, symmetric_z=symmetric_z))
-        rep.outputs += [str(d / model_name(obj_id)), str(d / "models_info.json")]
-    return rep
+    outputs = []
+    for d, m_info in ((out_dir, info), (eval_dir, model_info(ev.vertices, symmetric_z=symmetric_z))):
+        update_models_info(d / MODELS_INFO, obj_id, m_info)
+        outputs += [str(d / model_name(obj_id)), str(d / MODELS_INFO)]
+    return outputs
 
 
 def ml_percentage(p):

@@ -4,7 +4,9 @@ Targets (network input coordinates, stride 8): each fruit with visib_fract >= ``
 centre (u, v) = π(t) lies in the image owns the cell containing it. The class heatmap is a Gaussian
 around that cell (peak 1); at the cell: box = log of the distances from the cell centre to the edges of
 the projected model box (in cells), offset = (u, v)/8 − cell centre, log depth = log(t_z / 1000 mm),
-and the GT pose for the transformation loss.
+and the GT pose for the transformation loss. The box is :func:`hwangmod.boxes.projected_box` ([x1, y1,
+x2, y2] over the projected points' pixel centres, points behind the camera dropped), the same box the
+evaluators and the tracker use.
 Loss = focal(heatmap) + box + 5·(offset + log depth) + transformation loss / diameter.
 Deterministic for a seed (torch and numpy seeded; single-process loading; the order of images per epoch
 from the seed and epoch).
@@ -21,7 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod.atomic import atomic_path, write_text_atomic
+from hwangmod.boxes import projected_box
 from hwangmod.errors import HwangmodError, require
+from hwangmod.geometry import project_cam
 
 torch = require("torch", "train")
 
@@ -59,13 +64,6 @@ class ModelPoints:
                    {int(o): v["symmetric"] for o, v in d.items()})
 
 
-def projected_box(K, R, t, pts) -> np.ndarray:
-    P = pts @ R.T + t
-    uv = P @ K.T
-    uv = uv[:, :2] / uv[:, 2:3]
-    return np.array([uv[:, 0].min(), uv[:, 1].min(), uv[:, 0].max() + 1, uv[:, 1].max() + 1])
-
-
 def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_visib: float = 0.1) -> dict:
     """Targets of one (network-size) sample; see the module docstring."""
     w, h = W // STRIDE, H // STRIDE
@@ -75,12 +73,13 @@ def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_vi
     for o, R, t, vf in zip(item["obj_ids"], item["R"], item["t"], item["visib_fract"]):
         if vf < min_visib or o not in mp.pts or t[2] <= 1.0:
             continue
-        u = K[0, 0] * t[0] / t[2] + K[0, 2]
-        v = K[1, 1] * t[1] / t[2] + K[1, 2]
+        u, v = project_cam(K, np.asarray(t, float).reshape(1, 3))[0][0]
         if not (0 <= u < W and 0 <= v < H):
             continue
-        i, j = int(u // STRIDE), int(v // STRIDE)
         box = projected_box(K, R, t, mp.pts[o])
+        if box is None:  # no model point in front of the camera
+            continue
+        i, j = int(u // STRIDE), int(v // STRIDE)
         sigma = max(0.5, min(box[2] - box[0], box[3] - box[1]) / STRIDE / 6.0)
         ys, xs = np.mgrid[0:h, 0:w]
         g = np.exp(-((xs - i) ** 2 + (ys - j) ** 2) / (2 * sigma**2)).astype(np.float32)
@@ -222,17 +221,15 @@ class Trainer:
         if self.progress:
             print(file=sys.stderr)
         self.save(self.out / "final.pt")
-        (self.out / "history.json").write_text(json.dumps(self.history, indent=1))
+        write_text_atomic(self.out / "history.json", json.dumps(self.history, indent=1))
         return self.history
 
     def save(self, path) -> None:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        torch.save({"config": self.cfg.to_dict(), "size": list(self.size), "model": self.model.state_dict(),
-                    "optimizer": self.opt.state_dict(), "epoch": self.epoch, "step": self.step, "seed": self.seed,
-                    "history": self.history, "models": self.mp.to_json(), "lr": self.lr, "batch": self.batch}, tmp)
-        tmp.replace(path)
+        """Checkpoint to ``path``, atomically (a crash mid-write leaves the previous checkpoint)."""
+        with atomic_path(path) as tmp:
+            torch.save({"config": self.cfg.to_dict(), "size": list(self.size), "model": self.model.state_dict(),
+                        "optimizer": self.opt.state_dict(), "epoch": self.epoch, "step": self.step, "seed": self.seed,
+                        "history": self.history, "models": self.mp.to_json(), "lr": self.lr, "batch": self.batch}, tmp)
 
     def load(self, path) -> None:
         ck = load_checkpoint(path)

@@ -1,4 +1,7 @@
-"""Rendering with Blender (bpy, Cycles CPU). The only package that imports bpy.
+"""Rendering a SceneSpec: Cycles through bpy (the only package that imports bpy) or the bpy-free rasteriser.
 
-``exr`` decodes multilayer EXR passes without bpy; ``blender`` builds and renders a SceneSpec.
+Owns: ``blender`` (build a Blender scene from a spec, render each view's rgb/depth/index passes), ``exr``
+(decode Cycles' multilayer EXR, no bpy) and ``raster_engine`` (the same passes from hwangmod.raster).
+May import: numpy, bpy/mathutils (blender only), OpenEXR, hwangmod.geometry, hwangmod.raster, hwangmod.errors,
+hwangmod.bop (mesh data) and hwangmod.scene.spec — the spec, never the sampler.
 """

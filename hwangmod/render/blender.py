@@ -2,7 +2,8 @@
 
 Units: the spec is in mm; Blender works in metres — :data:`hwangmod.geometry.M_PER_MM` converts, here
 only. Mesh data is scaled to metres once, so object matrices carry no scale for fruit (BOP poses stay pure
-rotations). Index pass: fruit gt_id + 1, occluders 1000 + j, dome 999, sky 0.
+rotations). Index pass: the ids of :mod:`hwangmod.scene.spec` (fruit ``FRUIT_ID0 + gt_id``, occluders
+``OCCLUDER_ID0 + j``, dome ``DOME_ID``, sky 0). Reads only the spec (never the sampler) and the meshes.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 from hwangmod.errors import require
 from hwangmod.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
 from hwangmod.render.exr import read_passes
-from hwangmod.scene.sampler import DOME_ID, OCCLUDER_ID0
+from hwangmod.scene.spec import DOME_ID, OCCLUDER_ID0, SceneSpec, View, fruit_index
 
 
 def _bpy():
@@ -215,13 +216,13 @@ class BlenderRenderer:
         nt.links.new(back.outputs["Background"], out.inputs["Surface"])
 
     # ------------------------------------------------------------------ build + render
-    def build(self, spec: dict, assets) -> None:
+    def build(self, spec: SceneSpec, assets) -> None:
         bpy = self.bpy
         sc = self._reset()
         for i, f in enumerate(spec["fruits"]):
             shape = assets.models[f["obj_id"]]
-            me = self._mesh(f"obj_{f['obj_id']:06d}", shape.mesh)
-            self._object(f"fruit_{i:03d}", me, _matrix(f["R"], f["t"]), i + 1, self._peel(f"peel_{i}", f["appearance"]))
+            me = self._mesh(shape.name, shape.mesh)
+            self._object(f"fruit_{i:03d}", me, _matrix(f["R"], f["t"]), fruit_index(i), self._peel(f"peel_{i}", f["appearance"]))
         leaf_mat, bark_mat = self._leaf("leaf"), self._plain("bark", 0.8)
         for j, o in enumerate(spec["occluders"]):
             shape = assets.occluder(o["kind"], o["mesh"])
@@ -273,7 +274,7 @@ class BlenderRenderer:
         sc.collection.objects.link(self.cam)
         sc.camera = self.cam
 
-    def render_view(self, view: dict) -> dict:
+    def render_view(self, view: View) -> dict:
         """Render one view -> passes (see :func:`hwangmod.render.exr.read_passes`)."""
         from mathutils import Matrix
 

@@ -2,7 +2,7 @@
 
 Use it for label-only previews, quick sampler checks and tests on machines without Blender
 (``[render] engine = "raster"`` in a job spec). Its masks, depth and poses follow exactly the same
-conventions as Cycles' (pixel centres, planar depth in mm, index = gt_id + 1 / 1000 + occluder); only the
+conventions as Cycles' (pixel centres, planar depth in mm, index ids of :mod:`hwangmod.scene.spec`); only the
 RGB image is a simple Lambertian shading of the mesh colours under a headlight, with no background dome.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.raster import rasterize
-from hwangmod.scene.sampler import OCCLUDER_ID0, posed_meshes
+from hwangmod.scene.spec import OCCLUDER_ID0, SceneSpec, View, fruit_index, posed_meshes
 
 SKY_RGB = np.array([150, 180, 210], np.uint8)
 
@@ -22,7 +22,7 @@ class RasterEngine:
     def __init__(self, render_cfg: dict):
         self.cfg = render_cfg
 
-    def build(self, spec: dict, assets) -> None:
+    def build(self, spec: SceneSpec, assets) -> None:
         self.spec, self.assets = spec, assets
 
     def _colours(self, n_fruit: int, n_occ: int) -> dict[int, np.ndarray]:
@@ -31,12 +31,12 @@ class RasterEngine:
             m = self.assets.models[f["obj_id"]].mesh
             c = m.colors.mean(0) if m.colors is not None else (np.array([230, 120, 20]) if f["obj_id"] == 1 else
                                                               np.array([90, 150, 40]))
-            out[i + 1] = np.asarray(c, float) * f.get("appearance", {}).get("value_scale", 1.0)
+            out[fruit_index(i)] = np.asarray(c, float) * f.get("appearance", {}).get("value_scale", 1.0)
         for j in range(n_occ):
             out[OCCLUDER_ID0 + j] = np.array([40.0, 90.0, 30.0])
         return out
 
-    def render_view(self, view: dict) -> dict:
+    def render_view(self, view: View) -> dict:
         im = self.spec["image"]
         K, W, H = np.asarray(im["K"], float), im["width"], im["height"]
         meshes, ids = posed_meshes(self.spec["fruits"], self.spec["occluders"], self.assets,

@@ -1,1 +1,8 @@
-"""Scene presets, the seeded sampler and SceneSpec (plain data). numpy only: no bpy here."""
+"""What a scene is and how one is drawn at random. numpy/scipy only: no bpy here.
+
+Owns: ``spec`` (the SceneSpec contract between sampler and renderers, index-pass ids, ``posed_meshes``,
+``SamplingInputs``), ``sampler`` (seeded fruit/occluder/light/background/view sampling), ``presets``
+(scenes/*.toml schema) and ``assets`` (the meshes a scene is built from, collision shapes).
+May import: hwangmod.bop (models and JSON I/O), hwangmod.geometry, hwangmod.raster, hwangmod.classes,
+hwangmod.config, hwangmod.errors. Not farm/, render/ or anything above them.
+"""

@@ -1,4 +1,4 @@
-"""The meshes a scene is built from: fruit models (models/, mm, obj_id per class) and occluders.
+"""The meshes a scene is built from: fruit models (the job's models folder, mm, obj_id per class) and occluders.
 
 Loaded once per job and shared by sampler (convex hulls for collision tests, rasterisation for the
 visibility check), annotator (amodal masks) and renderer.
@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from hwangmod.bop.jsonio import load_models_info
+from hwangmod.bop.dataset import load_models
 from hwangmod.bop.layout import model_name
 from hwangmod.bop.ply import MeshData, read_ply_strict
-from hwangmod.errors import SpecError
+from hwangmod.errors import FormatError, SpecError
 
 
 @dataclass
@@ -31,7 +31,11 @@ class Shape:
 
     @classmethod
     def load(cls, path, name=None) -> Shape:
-        m = read_ply_strict(path, toolkit_types=False)
+        """Read a PLY (mm) and build its hull; ``name`` defaults to the file stem."""
+        return cls.from_mesh(read_ply_strict(path, toolkit_types=False), path, name)
+
+    @classmethod
+    def from_mesh(cls, m: MeshData, path, name=None) -> Shape:
         v = m.vertices
         hull = ConvexHull(v)
         centroids = v[m.faces].mean(1)
@@ -56,19 +60,14 @@ class SceneAssets:
 
 
 def load_assets(models_dir, occluders_dir, obj_ids, models_eval_dir=None, spec_path=None) -> SceneAssets:
+    """The job's fruit models (``obj_ids`` from ``models_dir``) and every leaf_*/branch_* mesh of
+    ``occluders_dir``. A missing or bad model folder is a SpecError on the job's ``job.models`` key."""
     models_dir, occluders_dir = Path(models_dir), Path(occluders_dir)
-    info_path = models_dir / "models_info.json"
-    if not info_path.exists():
-        raise SpecError(f"{info_path} is missing (run hwangmod mesh prepare)", spec_path, "job.models")
-    info = load_models_info(info_path)
-    models = {}
-    for o in obj_ids:
-        p = models_dir / model_name(o)
-        if not p.exists():
-            raise SpecError(f"model {p} is missing", spec_path, "job.models")
-        if o not in info:
-            raise SpecError(f"obj_id {o} not in {info_path}", spec_path, "job.models")
-        models[o] = Shape.load(p, f"obj_{o:06d}")
+    try:
+        info, meshes = load_models(models_dir, obj_ids)
+    except FormatError as exc:
+        raise SpecError(str(exc), spec_path, "job.models") from None
+    models = {o: Shape.from_mesh(m, models_dir / model_name(o), Path(model_name(o)).stem) for o, m in meshes.items()}
     leaves = [Shape.load(p) for p in sorted(occluders_dir.glob("leaf_*.ply"))]
     branches = [Shape.load(p) for p in sorted(occluders_dir.glob("branch_*.ply"))]
     if not leaves:

@@ -1,23 +1,50 @@
-"""The seeded scene sampler: preset + job + scene index -> SceneSpec (plain JSON-able data).
+"""The seeded scene sampler: preset + :class:`SamplingInputs` + scene index -> SceneSpec (plain data).
 
 World frame: Z up, millimetres. Poses are model->world (R, t). Camera views are OpenCV world->camera
 extrinsics (R_w2c, t_w2c). Every random choice is drawn here, in a fixed order, from
 ``SeedSequence(job_seed, spawn_key=(scene_index,))``, so a scene depends only on the job and its index.
+The order is: fruit (with their canopy branches), views, extra branches, leaves, view resampling, Cycles
+seeds, lights, background. Changing it (or any draw's arguments) changes every dataset.
+
+The spec's keys and the index-pass ids are defined in :mod:`hwangmod.scene.spec`.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from hwangmod.bop.layout import model_name
 from hwangmod.classes import NAME_TO_OBJ_ID
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import look_at, random_rotation, rot_about, transform
 from hwangmod.raster import rasterize
-from hwangmod.scene.assets import SceneAssets, shapes_collide
+from hwangmod.scene.assets import SceneAssets, Shape, shapes_collide
+from hwangmod.scene.spec import SPEC_VERSION, SamplingInputs, SceneSpec, posed_meshes
 
-OCCLUDER_ID0 = 1000  # index-pass ids: fruit gt_id + 1; leaves/branches 1000+; background dome 999
-DOME_ID = 999
-SPEC_VERSION = 1
+FRUIT_TRIES = 60  # poses tried per fruit before it is left out
+OCCLUDER_TRIES = 30  # poses tried per extra branch / leaf before it is left out
+CLUSTER_Z_SQUASH = 0.4  # cluster centres: vertical extent of the region relative to the horizontal
+CLUSTER_FRUIT_Z_SQUASH = 0.6  # fruit offsets in a cluster: vertical spread relative to the horizontal
+CLUSTER_BRANCH_ABOVE_MM = 55.0  # the cluster's branch passes this far above the cluster centre
+CLUSTER_FRUIT_BELOW_MM = 30.0  # fruit hang this far below the cluster centre (on average)
+CLUSTER_BRANCH_TILT_DEG = (60, 110)  # branch axis from vertical: roughly horizontal
+BRANCH_MARGIN_MM = 1.0  # extra branches keep this clearance from everything placed
+LEAF_MARGIN_MM = 0.5  # leaves keep this clearance from fruit and branches (not from other leaves)
+LEAF_ANCHOR_FRACTION = (0.25, 0.7)  # a "between" leaf sits this fraction of the way from a fruit to a camera
+LEAF_LENS_CLEARANCE_MM = 90.0  # ... but no closer than this to the camera centre
+BUMP_STRENGTH = (0.05, 0.3)  # peel bump strength range
+VIEW_AT_FRUIT_P = 0.5  # probability that a view looks at one fruit (else at the centroid)
+VISIBILITY_DOWNSCALE = 4  # the visible-fruit check renders at 1/4 of the image size (1/16 of the pixels)
+LENS_CLEARANCE_MM = 60.0  # no surface closer than this to a camera centre
+LENS_SPHERE_SLACK_MM = 20.0  # occluders whose bounding sphere is this close to the eye are tested per vertex
+POINT_LIGHT_DIST_MM = (400, 900)  # point lights: distance from the centroid
+POINT_LIGHT_TEMP_K = (3000, 6500)  # point lights: colour temperature
+DOME_MARGIN_MM = 250.0  # the background dome lies at least this far beyond the farthest camera
+NOISE_SCALE = (2.0, 12.0)  # background texture frequency
+CYCLES_SEED_MAX = 2**31 - 1  # Cycles' seed is an int32
+BACKGROUND_IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 
 
 def scene_rng(job_seed: int, scene_index: int) -> np.random.Generator:
@@ -39,6 +66,10 @@ def _stem_up(rng, tilt_deg: float) -> np.ndarray:
     return rot_about(axis, np.radians(rng.uniform(0, tilt_deg))) @ yaw
 
 
+def _pick(rng, items: list):
+    return items[int(rng.integers(len(items)))]
+
+
 class _Placed:
     def __init__(self):
         self.items = []  # (shape, R, t, scale)
@@ -48,26 +79,68 @@ class _Placed:
         return any(shapes_collide(shape, R, t, s, o, Ro, to, so, margin, both) for o, Ro, to, so in self.items
                    if not (solids_only and o.name.startswith("leaf")))
 
+    def add(self, shape, R, t, s):
+        self.items.append((shape, R, t, s))
 
-def sample_scene(preset: dict, job, assets: SceneAssets, scene_index: int) -> dict:
-    """Sample one scene. ``job`` is a JobSpec (uses seed, views, image size and intrinsics)."""
-    rng = scene_rng(job.job["seed"], scene_index)
+
+def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scene_index: int) -> SceneSpec:
+    """Sample scene ``scene_index`` of a job (see :class:`SamplingInputs`) with a scene preset."""
+    rng = scene_rng(inputs.seed, scene_index)
+    seq = inputs.sequence
+    placed = _Placed()
+    fruits, branches = place_fruit(rng, preset, assets, placed, scene_index)
+    centroid = np.mean([f["t"] for f in fruits], axis=0)
+    if seq:
+        views = trajectory_views(rng, seq, centroid, inputs.views)
+    else:
+        views = [_sample_view(rng, preset, fruits, centroid) for _ in range(inputs.views)]
+    if preset["scene"]["layout"] != "canopy":
+        branches += place_branches(rng, preset, assets, placed, centroid)
+    occluders = branches + place_leaves(rng, preset["leaves"], assets, placed, fruits, views, centroid)
+    if not seq:  # sequence frames are kept as they are
+        resample_hidden_views(rng, preset, inputs, assets, fruits, occluders, views, centroid, scene_index)
+    for v in views:
+        v["cycles_seed"] = int(rng.integers(0, CYCLES_SEED_MAX))
+    lights = sample_lights(rng, preset["lights"], centroid)
+    out = {
+        "version": SPEC_VERSION,
+        "scene_index": int(scene_index),
+        "job_seed": int(inputs.seed),
+        "preset": preset["scene"]["name"],
+        "image": {"width": inputs.width, "height": inputs.height, "K": np.array(inputs.K, float)},
+        "fruits": [dict(f, model=model_name(f["obj_id"])) for f in fruits],
+        "occluders": occluders,
+        "lights": lights,
+        "background": sample_background(rng, preset["background"], centroid, views),
+        "views": views,
+    }
+    if seq:
+        out["sequence"] = {"trajectory": seq["trajectory"], "frames": len(views)}
+    return out
+
+
+# ---------------------------------------------------------------- fruit
+
+
+def place_fruit(rng, preset: dict, assets: SceneAssets, placed: _Placed, scene_index: int) -> tuple[list, list]:
+    """Fruit without interpenetration, by the preset's layout -> (fruits, canopy branches).
+
+    volume: uniformly in a cube of ``volume_mm``; single: one fruit at the origin; canopy: clusters hanging
+    below a branch each. Fruit are dicts {obj_id, R, t, appearance}; ``placed`` collects their shapes."""
     fr, lay = preset["fruit"], preset["scene"]["layout"]
     obj_ids = [NAME_TO_OBJ_ID[c] for c in fr["classes"]]
     weights = np.resize(np.asarray(fr["class_weights"], float), len(obj_ids))
     weights = weights / weights.sum() if weights.sum() > 0 else np.full(len(obj_ids), 1 / len(obj_ids))
-    placed = _Placed()
     fruits, branches = [], []
 
-    def try_fruit(obj_id, make_pose, tries=60):
+    def try_fruit(obj_id, make_pose):
         shape = assets.models[obj_id]
-        for _ in range(tries):
+        for _ in range(FRUIT_TRIES):
             R, t = make_pose()
             if not placed.collides(shape, R, t, 1.0, fr["clearance_mm"]):
-                placed.items.append((shape, R, t, 1.0))
+                placed.add(shape, R, t, 1.0)
                 fruits.append({"obj_id": int(obj_id), "R": R, "t": t, "appearance": _appearance(rng, fr)})
-                return True
-        return False
+                return
 
     n_fruit = 1 if lay == "single" else max(1, _count(rng, fr["count"]))
     if lay in ("volume", "single"):
@@ -76,116 +149,94 @@ def sample_scene(preset: dict, job, assets: SceneAssets, scene_index: int) -> di
             o = int(rng.choice(obj_ids, p=weights))
             orient = (lambda: random_rotation(rng)) if fr["orientation"] == "uniform" else (lambda: _stem_up(rng, fr["tilt_deg"]))
             try_fruit(o, lambda: (orient(), rng.uniform(-half, half, 3)))  # noqa: B023 (called at once)
-    else:  # canopy: clusters hanging below branches
+    else:
         cl = preset["clusters"]
         for _ in range(max(1, _count(rng, cl["count"]))):
-            c = rng.uniform(-cl["region_mm"] / 2, cl["region_mm"] / 2, 3) * [1, 1, 0.4]
+            c = rng.uniform(-cl["region_mm"] / 2, cl["region_mm"] / 2, 3) * [1, 1, CLUSTER_Z_SQUASH]
             if assets.branches:
-                b = assets.branches[int(rng.integers(len(assets.branches)))]
-                # a roughly horizontal branch passing just above the cluster
-                Rb = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ rot_about([1, 0, 0], np.radians(rng.uniform(60, 110)))
-                sb = _u(rng, preset["branches"]["scale"])
-                tb = c + [0, 0, 55.0] - Rb @ [0, 0, b.mesh.vertices[:, 2].max() * sb / 2]
-                branches.append({"kind": "branch", "mesh": b.name, "R": Rb, "t": tb, "scale": sb})
-                placed.items.append((b, Rb, tb, sb))
+                branches.append(_cluster_branch(rng, preset["branches"], assets, placed, c))
             for _ in range(max(1, _count(rng, cl["fruit_per_cluster"]))):
                 o = int(rng.choice(obj_ids, p=weights))
                 sp = cl["spread_mm"]
-                try_fruit(o, lambda: (_stem_up(rng, fr["tilt_deg"]), c + rng.normal(0, sp / 4, 3) * [1, 1, 0.6] - [0, 0, 30.0]))  # noqa: B023
+                try_fruit(o, lambda: (_stem_up(rng, fr["tilt_deg"]),  # noqa: B023
+                                      c + rng.normal(0, sp / 4, 3) * [1, 1, CLUSTER_FRUIT_Z_SQUASH]  # noqa: B023
+                                      - [0, 0, CLUSTER_FRUIT_BELOW_MM]))
     if not fruits:
         raise HwangmodError(f"scene {scene_index}: could not place any fruit without interpenetration")
+    return fruits, branches
 
-    centroid = np.mean([f["t"] for f in fruits], axis=0)
-    seq = getattr(job, "sequence", None) or {}
-    if seq.get("enabled"):
-        views = trajectory_views(rng, seq, centroid, job.job["views"])
-    else:
-        views = [_sample_view(rng, preset, fruits, centroid) for _ in range(job.job["views"])]
 
-    # occluders: extra branches (volume/single), then leaves (some between a camera and a fruit)
-    if lay != "canopy" and assets.branches:
-        for _ in range(_count(rng, preset["branches"]["count"])):
-            b = assets.branches[int(rng.integers(len(assets.branches)))]
-            for _ in range(30):
-                Rb, sb = random_rotation(rng), _u(rng, preset["branches"]["scale"])
-                tb = centroid + rng.uniform(-1, 1, 3) * preset["leaves"]["region_mm"] / 2
-                if not placed.collides(b, Rb, tb, sb, 1.0):
-                    placed.items.append((b, Rb, tb, sb))
-                    branches.append({"kind": "branch", "mesh": b.name, "R": Rb, "t": tb, "scale": sb})
-                    break
+def _cluster_branch(rng, br: dict, assets: SceneAssets, placed: _Placed, c) -> dict:
+    """A roughly horizontal branch passing just above cluster centre ``c`` (placed without a collision test)."""
+    b = _pick(rng, assets.branches)
+    Rb = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ rot_about([1, 0, 0], np.radians(rng.uniform(*CLUSTER_BRANCH_TILT_DEG)))
+    sb = _u(rng, br["scale"])
+    tb = c + [0, 0, CLUSTER_BRANCH_ABOVE_MM] - Rb @ [0, 0, b.mesh.vertices[:, 2].max() * sb / 2]
+    placed.add(b, Rb, tb, sb)
+    return _occluder("branch", b, Rb, tb, sb)
+
+
+def _appearance(rng, fr) -> dict:
+    return {
+        "hue_shift": float(rng.uniform(-fr["hue_jitter"], fr["hue_jitter"])),
+        "value_scale": float(1.0 + rng.uniform(-fr["value_jitter"], fr["value_jitter"])),
+        "roughness": _u(rng, fr["roughness"]),
+        "bump": float(rng.uniform(*BUMP_STRENGTH)),
+    }
+
+
+# ---------------------------------------------------------------- occluders
+
+
+def _occluder(kind: str, shape: Shape, R, t, s) -> dict:
+    return {"kind": kind, "mesh": shape.name, "R": R, "t": t, "scale": s}
+
+
+def place_branches(rng, preset: dict, assets: SceneAssets, placed: _Placed, centroid) -> list[dict]:
+    """Extra branches (volume/single layouts) at random poses in the leaf region around the centroid."""
+    out = []
+    if not assets.branches:
+        return out
+    for _ in range(_count(rng, preset["branches"]["count"])):
+        b = _pick(rng, assets.branches)
+        for _ in range(OCCLUDER_TRIES):
+            Rb, sb = random_rotation(rng), _u(rng, preset["branches"]["scale"])
+            tb = centroid + rng.uniform(-1, 1, 3) * preset["leaves"]["region_mm"] / 2
+            if not placed.collides(b, Rb, tb, sb, BRANCH_MARGIN_MM):
+                placed.add(b, Rb, tb, sb)
+                out.append(_occluder("branch", b, Rb, tb, sb))
+                break
+    return out
+
+
+def place_leaves(rng, lv: dict, assets: SceneAssets, placed: _Placed, fruits, views, centroid) -> list[dict]:
+    """Leaves around the centroid; a ``between_fraction`` of them on the line from a fruit to a camera."""
     leaves = []
-    lv = preset["leaves"]
-    n_leaves = _count(rng, lv["count"])
-    for _i in range(n_leaves):
-        shape = assets.leaves[int(rng.integers(len(assets.leaves)))]
+    for _ in range(_count(rng, lv["count"])):
+        shape = _pick(rng, assets.leaves)
         between = rng.random() < lv["between_fraction"]
-        for _ in range(30):
+        for _ in range(OCCLUDER_TRIES):
             R, s = random_rotation(rng), _u(rng, lv["scale"])
             if between:
-                v = views[int(rng.integers(len(views)))]
-                f = fruits[int(rng.integers(len(fruits)))]["t"]
+                v = _pick(rng, views)
+                f = _pick(rng, fruits)["t"]
                 eye = -v["R_w2c"].T @ v["t_w2c"]
-                a = rng.uniform(0.25, 0.7)
+                a = rng.uniform(*LEAF_ANCHOR_FRACTION)
                 anchor = f + a * (eye - f)
-                if np.linalg.norm(anchor - eye) < 90:  # keep clear of the lens
+                if np.linalg.norm(anchor - eye) < LEAF_LENS_CLEARANCE_MM:
                     continue
             else:
                 anchor = centroid + rng.uniform(-1, 1, 3) * lv["region_mm"] / 2
             # the leaf's blade centre (not its petiole) sits at the anchor
             t = anchor - R @ (shape.mesh.vertices.mean(0) * s)
-            if not placed.collides(shape, R, t, s, 0.5, both=False, solids_only=True):
-                placed.items.append((shape, R, t, s))
-                leaves.append({"kind": "leaf", "mesh": shape.name, "R": R, "t": t, "scale": s})
+            if not placed.collides(shape, R, t, s, LEAF_MARGIN_MM, both=False, solids_only=True):
+                placed.add(shape, R, t, s)
+                leaves.append(_occluder("leaf", shape, R, t, s))
                 break
-    occluders = branches + leaves
+    return leaves
 
-    # a view that sees no fruit is resampled (keeping the occluders)
-    K_small, w_small, h_small = _small_camera(job)
-    for vi, v in enumerate([] if seq.get("enabled") else views):  # sequence frames are kept as they are
-        for _ in range(preset["camera"]["max_tries"]):
-            if _visible_fruit_px(v, fruits, occluders, assets, K_small, w_small, h_small) * 16 >= max(
-                    preset["camera"]["min_visible_px"], 1) and _clear_of_lens(v, fruits, occluders, assets):
-                break
-            views[vi] = v = _sample_view(rng, preset, fruits, centroid)
-        else:
-            raise HwangmodError(f"scene {scene_index}: no camera view with a visible fruit in "
-                                f"{preset['camera']['max_tries']} tries (check [camera] and [leaves])")
-    for v in views:
-        v["cycles_seed"] = int(rng.integers(0, 2**31 - 1))
 
-    lights = _sample_lights(rng, preset["lights"], centroid)
-    max_eye = max(np.linalg.norm(-v["R_w2c"].T @ v["t_w2c"] - centroid) for v in views)
-    bg = preset["background"]
-    kind = str(rng.choice(bg["kinds"])) if bg["kinds"] else "sky"
-    images = []
-    if bg["image_dir"]:
-        from pathlib import Path
-
-        images = sorted(str(p) for p in Path(bg["image_dir"]).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
-    background = {
-        "kind": kind,
-        "centre": centroid,
-        "radius_mm": max(_u(rng, bg["distance_mm"]), max_eye + 250.0),
-        "color_a": rng.uniform(0, 1, 3),
-        "color_b": rng.uniform(0, 1, 3),
-        "noise_scale": float(rng.uniform(2.0, 12.0)),
-        "image": images[int(rng.integers(len(images)))] if images else "",
-    }
-    out = {
-        "version": SPEC_VERSION,
-        "scene_index": int(scene_index),
-        "job_seed": int(job.job["seed"]),
-        "preset": preset["scene"]["name"],
-        "image": {"width": job.render["width"], "height": job.render["height"], "K": job.K()},
-        "fruits": [dict(f, model=f"obj_{f['obj_id']:06d}.ply") for f in fruits],
-        "occluders": occluders,
-        "lights": lights,
-        "background": background,
-        "views": views,
-    }
-    if seq.get("enabled"):
-        out["sequence"] = {"trajectory": seq["trajectory"], "frames": len(views)}
-    return out
+# ---------------------------------------------------------------- views
 
 
 def trajectory_views(rng, seq: dict, centroid, n: int) -> list[dict]:
@@ -214,18 +265,9 @@ def trajectory_views(rng, seq: dict, centroid, n: int) -> list[dict]:
     return views
 
 
-def _appearance(rng, fr) -> dict:
-    return {
-        "hue_shift": float(rng.uniform(-fr["hue_jitter"], fr["hue_jitter"])),
-        "value_scale": float(1.0 + rng.uniform(-fr["value_jitter"], fr["value_jitter"])),
-        "roughness": _u(rng, fr["roughness"]),
-        "bump": float(rng.uniform(0.05, 0.3)),
-    }
-
-
 def _sample_view(rng, preset, fruits, centroid) -> dict:
     cam = preset["camera"]
-    target = fruits[int(rng.integers(len(fruits)))]["t"] if rng.random() < 0.5 else centroid
+    target = _pick(rng, fruits)["t"] if rng.random() < VIEW_AT_FRUIT_P else centroid
     target = target + rng.normal(0, cam["look_at_jitter_mm"] / 2, 3)
     d = _u(rng, cam["distance_mm"])
     el = np.radians(_u(rng, cam["elevation_deg"]))
@@ -235,26 +277,31 @@ def _sample_view(rng, preset, fruits, centroid) -> dict:
     return {"R_w2c": R, "t_w2c": t}
 
 
-def _small_camera(job, factor: int = 4):
-    K = job.K().copy()
+def resample_hidden_views(rng, preset, inputs: SamplingInputs, assets, fruits, occluders, views, centroid,
+                          scene_index: int) -> None:
+    """Replace (in place) each view that sees too little fruit or has a surface at the lens, keeping the
+    occluders; up to ``camera.max_tries`` views each."""
+    cam = preset["camera"]
+    K_small, w_small, h_small = _small_camera(inputs)
+    for vi, v in enumerate(views):
+        for _ in range(cam["max_tries"]):
+            if _visible_fruit_px(v, fruits, occluders, assets, K_small, w_small, h_small) * VISIBILITY_DOWNSCALE**2 >= max(
+                    cam["min_visible_px"], 1) and _clear_of_lens(v, fruits, occluders, assets):
+                break
+            views[vi] = v = _sample_view(rng, preset, fruits, centroid)
+        else:
+            raise HwangmodError(f"scene {scene_index}: no camera view with a visible fruit in "
+                                f"{cam['max_tries']} tries (check [camera] and [leaves])")
+
+
+def _small_camera(inputs: SamplingInputs, factor: int = VISIBILITY_DOWNSCALE):
+    """K, width, height of the image downscaled by ``factor`` (pixel centres kept: u' = (u + 0.5) / f - 0.5)."""
+    K = np.array(inputs.K, float)
+    cx, cy = K[0, 2], K[1, 2]
     K[:2] /= factor
-    K[0, 2] = (job.camera["cx"] + 0.5) / factor - 0.5
-    K[1, 2] = (job.camera["cy"] + 0.5) / factor - 0.5
-    return K, max(1, job.render["width"] // factor), max(1, job.render["height"] // factor)
-
-
-def posed_meshes(fruits, occluders, assets: SceneAssets, R_w2c, t_w2c):
-    """[(verts in camera frame, faces)], ids: fruits 1.., occluders OCCLUDER_ID0.."""
-    meshes, ids = [], []
-    for i, f in enumerate(fruits):
-        m = assets.models[f["obj_id"]].mesh
-        meshes.append((transform(R_w2c @ f["R"], R_w2c @ f["t"] + t_w2c, m.vertices), m.faces))
-        ids.append(i + 1)
-    for j, o in enumerate(occluders):
-        m = assets.occluder(o["kind"], o["mesh"]).mesh
-        meshes.append((transform(R_w2c @ o["R"], R_w2c @ o["t"] + t_w2c, m.vertices * o["scale"]), m.faces))
-        ids.append(OCCLUDER_ID0 + j)
-    return meshes, ids
+    K[0, 2] = (cx + 0.5) / factor - 0.5
+    K[1, 2] = (cy + 0.5) / factor - 0.5
+    return K, max(1, inputs.width // factor), max(1, inputs.height // factor)
 
 
 def _visible_fruit_px(view, fruits, occluders, assets, K, w, h) -> int:
@@ -264,7 +311,7 @@ def _visible_fruit_px(view, fruits, occluders, assets, K, w, h) -> int:
     return int(counts.max()) if counts.size else 0
 
 
-def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = 60.0) -> bool:
+def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = LENS_CLEARANCE_MM) -> bool:
     """No object surface closer than min_mm to the camera centre (and nothing behind the lens plane)."""
     eye = -view["R_w2c"].T @ view["t_w2c"]
     for f in fruits:
@@ -272,11 +319,14 @@ def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = 60.0) -> boo
             return False
     for o in occluders:
         m = assets.occluder(o["kind"], o["mesh"])
-        if np.linalg.norm(o["t"] - eye) < m.radius * o["scale"] + 20.0:
+        if np.linalg.norm(o["t"] - eye) < m.radius * o["scale"] + LENS_SPHERE_SLACK_MM:
             pts = transform(o["R"], o["t"], m.mesh.vertices * o["scale"])
             if np.linalg.norm(pts - eye, axis=1).min() < min_mm:
                 return False
     return True
+
+
+# ---------------------------------------------------------------- lights and background
 
 
 def _kelvin_rgb(k: float) -> list[float]:
@@ -288,17 +338,36 @@ def _kelvin_rgb(k: float) -> list[float]:
     return [float(np.clip(c, 0, 255) / 255.0) for c in (r, g, b)]
 
 
-def _sample_lights(rng, L, centroid) -> dict:
+def sample_lights(rng, L: dict, centroid) -> dict:
+    """Sun (elevation, azimuth, strength, temperature), sky strength and point lights around the centroid."""
     temp = _u(rng, L["sun_temperature_k"])
     points = []
     for _ in range(_count(rng, L["point_lights"])):
         d = rng.normal(size=3)
         d /= np.linalg.norm(d)
-        points.append({"t": centroid + d * rng.uniform(400, 900), "strength_w": _u(rng, L["point_strength_w"]),
-                       "color": _kelvin_rgb(rng.uniform(3000, 6500))})
+        points.append({"t": centroid + d * rng.uniform(*POINT_LIGHT_DIST_MM), "strength_w": _u(rng, L["point_strength_w"]),
+                       "color": _kelvin_rgb(rng.uniform(*POINT_LIGHT_TEMP_K))})
     return {
         "sun": {"elevation_deg": _u(rng, L["sun_elevation_deg"]), "azimuth_deg": float(rng.uniform(0, 360)),
                 "strength": _u(rng, L["sun_strength"]), "temperature_k": temp, "color": _kelvin_rgb(temp)},
         "sky_strength": _u(rng, L["sky_strength"]),
         "points": points,
+    }
+
+
+def sample_background(rng, bg: dict, centroid, views) -> dict:
+    """The dome: kind, radius beyond every camera, palette modulation, texture scale, optional image."""
+    max_eye = max(np.linalg.norm(-v["R_w2c"].T @ v["t_w2c"] - centroid) for v in views)
+    kind = str(rng.choice(bg["kinds"])) if bg["kinds"] else "sky"
+    images = []
+    if bg["image_dir"]:
+        images = sorted(str(p) for p in Path(bg["image_dir"]).iterdir() if p.suffix.lower() in BACKGROUND_IMAGE_SUFFIXES)
+    return {
+        "kind": kind,
+        "centre": centroid,
+        "radius_mm": max(_u(rng, bg["distance_mm"]), max_eye + DOME_MARGIN_MM),
+        "color_a": rng.uniform(0, 1, 3),
+        "color_b": rng.uniform(0, 1, 3),
+        "noise_scale": float(rng.uniform(*NOISE_SCALE)),
+        "image": _pick(rng, images) if images else "",
     }

@@ -1,25 +1,183 @@
-"""SceneSpec I/O: the sampled scene as plain JSON (``scene_spec.json`` in each scene folder).
+"""The SceneSpec: the typed contract between the sampler (which writes it) and the renderers (which execute it).
 
-Structure (mm, world frame Z up; rotations 3x3 row-major lists):
-  version, scene_index, job_seed, preset,
-  image       {width, height, K}
-  fruits      [{obj_id, model, R, t, appearance {hue_shift, value_scale, roughness, bump}}]  (gt_id order)
-  occluders   [{kind: leaf|branch, mesh, R, t, scale}]
-  lights      {sun {elevation_deg, azimuth_deg, strength, temperature_k, color}, sky_strength, points [...]}
-  background  {kind, centre, radius_mm, color_a, color_b, noise_scale, image}
-  views       [{R_w2c, t_w2c, cycles_seed}]   (im_id order)
+A SceneSpec is plain data: dicts, lists, numbers and numpy arrays, saved as JSON in each scene folder
+(``layout.SCENE_SPEC``) by :func:`save_spec` and read back, arrays restored, by :func:`load_spec`. The
+TypedDicts below document its keys; they are the dicts themselves, so the JSON stays exactly what it was.
+
+Conventions: lengths in mm, world frame Z up; rotations are 3x3 (row-major when flattened to lists);
+fruit and occluder poses are model -> world (``R``, ``t``: x_world = R @ (scale * x_model) + t); views are
+OpenCV world -> camera extrinsics (``R_w2c``, ``t_w2c``; x right, y down, z forward); ``K`` is the OpenCV
+intrinsic matrix in pixels with pixel i centred at u = i.
+
+Index-pass ids (the instance image every renderer produces): 0 = sky / nothing, fruit with gt_id g =
+``FRUIT_ID0 + g``, occluder j (``spec["occluders"][j]``) = ``OCCLUDER_ID0 + j``, background dome = ``DOME_ID``.
+
+:class:`SamplingInputs` is what the sampler needs from a job (the job spec produces it with
+``JobSpec.sampling()``); the sampler reads nothing else from the job.
+
+This module may import numpy, hwangmod.geometry and hwangmod.bop (JSON I/O); no bpy, no sampler.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal, NotRequired, TypedDict
+
 import numpy as np
 
 from hwangmod.bop.jsonio import load_json, save_json, to_plain
+from hwangmod.geometry import model_to_camera, transform
+
+SPEC_VERSION = 1
+SKY_ID = 0  # index pass where no surface is hit (or the sky shows)
+FRUIT_ID0 = 1  # fruit gt_id g -> index FRUIT_ID0 + g
+OCCLUDER_ID0 = 1000  # occluder j -> index OCCLUDER_ID0 + j (leaves and branches, in spec["occluders"] order)
+DOME_ID = 999  # the background dome (kinds other than "sky")
+
+
+class Appearance(TypedDict):
+    """Peel appearance of one fruit: hue shift (fraction of the hue circle), value multiplier, BSDF roughness
+    0..1, bump strength 0..1."""
+
+    hue_shift: float
+    value_scale: float
+    roughness: float
+    bump: float
+
+
+class Fruit(TypedDict):
+    """One target instance, in gt_id order. ``model`` is its model file name in the job's models folder."""
+
+    obj_id: int
+    model: str
+    R: np.ndarray  # (3, 3) model -> world rotation
+    t: np.ndarray  # (3,) mm, model origin in the world
+    appearance: Appearance
+
+
+class Occluder(TypedDict):
+    """A leaf or branch (no ground truth; it hides fruit). ``mesh`` is the occluder mesh's name (file stem)."""
+
+    kind: Literal["leaf", "branch"]
+    mesh: str
+    R: np.ndarray  # (3, 3) model -> world rotation
+    t: np.ndarray  # (3,) mm
+    scale: float  # uniform scale applied to the mesh before R, t
+
+
+class Sun(TypedDict):
+    elevation_deg: float  # above the horizon
+    azimuth_deg: float  # from world +X towards +Y
+    strength: float  # Blender sun strength (W/m^2)
+    temperature_k: float
+    color: list[float]  # linear RGB 0..1 of temperature_k
+
+
+class PointLight(TypedDict):
+    t: np.ndarray  # (3,) mm, world
+    strength_w: float  # watts
+    color: list[float]  # RGB 0..1
+
+
+class Lights(TypedDict):
+    sun: Sun
+    sky_strength: float  # world background strength
+    points: list[PointLight]
+
+
+class Background(TypedDict):
+    """A dome around the scene (``kind`` foliage | soil | image) or none (``sky``)."""
+
+    kind: str
+    centre: np.ndarray  # (3,) mm, world
+    radius_mm: float
+    color_a: np.ndarray  # (3,) 0..1, palette modulation
+    color_b: np.ndarray  # (3,) 0..1
+    noise_scale: float  # texture frequency (Blender noise/voronoi scale)
+    image: str  # background image path, "" for a procedural texture
+
+
+class View(TypedDict):
+    """One image (im_id order): the camera pose and Cycles' seed for it."""
+
+    R_w2c: np.ndarray  # (3, 3) world -> camera (OpenCV)
+    t_w2c: np.ndarray  # (3,) mm
+    cycles_seed: int
+
+
+class ImageSpec(TypedDict):
+    width: int  # px
+    height: int  # px
+    K: np.ndarray  # (3, 3) OpenCV intrinsics, px
+
+
+class Sequence(TypedDict):
+    """Present only for a sequence scene: the views are consecutive frames of one camera trajectory."""
+
+    trajectory: Literal["approach", "row"]
+    frames: int
+
+
+class SceneSpec(TypedDict):
+    version: int  # SPEC_VERSION
+    scene_index: int
+    job_seed: int
+    preset: str  # the scene preset's name
+    image: ImageSpec
+    fruits: list[Fruit]
+    occluders: list[Occluder]
+    lights: Lights
+    background: Background
+    views: list[View]
+    sequence: NotRequired[Sequence]
+
+
+@dataclass(frozen=True, eq=False)
+class SamplingInputs:
+    """Everything the sampler takes from a job, besides the scene preset and the meshes.
+
+    ``seed``: the job seed (each scene's generator derives from it and the scene index); ``views``: images per
+    scene; ``width``/``height``: px; ``K``: (3, 3) OpenCV intrinsics, px; ``sequence``: the job's
+    ``[sequence]`` settings (trajectory, start_mm, end_mm, length_mm, elevation_deg) when sequences are
+    enabled, else None.
+    """
+
+    seed: int
+    views: int
+    width: int
+    height: int
+    K: np.ndarray
+    sequence: dict | None = None
+
+
+def fruit_index(gt_id: int) -> int:
+    """The index-pass id of fruit ``gt_id``."""
+    return FRUIT_ID0 + gt_id
+
+
+def posed_meshes(fruits, occluders, assets, R_w2c, t_w2c):
+    """The scene's meshes in one camera's frame (mm): ([(verts (N, 3), faces (F, 3))], [index-pass id]).
+
+    ``assets`` provides ``models[obj_id].mesh`` and ``occluder(kind, name).mesh`` (a SceneAssets)."""
+    meshes, ids = [], []
+    for i, f in enumerate(fruits):
+        m = assets.models[f["obj_id"]].mesh
+        meshes.append((transform(*model_to_camera(R_w2c, t_w2c, f["R"], f["t"]), m.vertices), m.faces))
+        ids.append(fruit_index(i))
+    for j, o in enumerate(occluders):
+        m = assets.occluder(o["kind"], o["mesh"]).mesh
+        meshes.append((transform(*model_to_camera(R_w2c, t_w2c, o["R"], o["t"]), m.vertices * o["scale"]), m.faces))
+        ids.append(OCCLUDER_ID0 + j)
+    return meshes, ids
+
+
+# ---------------------------------------------------------------- JSON I/O
 
 _ARRAYS = {"R": (3, 3), "t": (3,), "R_w2c": (3, 3), "t_w2c": (3,), "K": (3, 3), "centre": (3,)}
 
 
-def spec_to_plain(spec: dict) -> dict:
+def spec_to_plain(spec: SceneSpec) -> dict:
+    """The JSON form: arrays as nested lists, numpy scalars as Python numbers."""
     return to_plain(spec)
 
 
@@ -31,9 +189,10 @@ def _arrays(obj):
     return obj
 
 
-def save_spec(path, spec: dict) -> None:
+def save_spec(path, spec: SceneSpec) -> None:
     save_json(path, spec_to_plain(spec))
 
 
-def load_spec(path) -> dict:
+def load_spec(path) -> SceneSpec:
+    """A saved spec with its poses, centres and K as numpy arrays again (color_a/color_b stay lists)."""
     return _arrays(load_json(path))

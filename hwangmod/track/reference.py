@@ -2,6 +2,11 @@
 
 Kept as the executable specification: tests require :class:`hwangmod.track.sort.Sort` to give the same
 tracks on random sequences, and bench/track.py measures both in the same run. Not for production use.
+
+It deliberately shares no code with the production path: its IoU (:func:`_iou`, a pure-Python double loop
+as in the published SORT) is not :func:`hwangmod.boxes.iou_matrix`, and its Kalman filter is filterpy's
+7x7 form, so a bug in the shared box code or the block-diagonal filter cannot hide in both. Boxes are
+[x1, y1, x2, y2] px. Imports numpy and scipy only.
 """
 
 from __future__ import annotations

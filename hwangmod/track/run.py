@@ -2,15 +2,16 @@
 
 Detections per frame come from a BOP19 results CSV (box = the estimate's projected model box) or from the
 ground truth (``--from-gt``: visible fruit, visib_fract >= 0.1, projected GT boxes with Gaussian pixel noise
-and random drops, seeded). Frames are a scene's images in im_id order (scene_tracks.json ``frames`` when
+and random drops, seeded). Frames are a scene's images in im_id order (the scene_tracks ``frames`` when
 present). Output under OUT/<split>/:
 
 * ``<scene:06d>.txt`` — MOT Challenge format ``frame,id,x,y,w,h,score,-1,-1,-1`` (frame = im_id + 1, px);
 * ``<scene:06d>_modes.json`` — per frame: mode (no fruit / green class / harvest / navigation), the harvest
   order as track ids (harvest mode), the nearest ripe distance (mm) and each track's class and t (mm).
 
-Ground truth for tracking: the same MOT format from scene_tracks.json (track id = gt_id + 1) and the
-projected GT boxes of visible fruit (:func:`gt_tracks`).
+The MOT format and the tracking ground truth (track id = gt_id + 1, projected GT boxes of visible fruit)
+live in :mod:`hwangmod.evaluate.mot`, which ``hwangmod eval tracking`` shares; track imports evaluate,
+never the other way round.
 """
 
 from __future__ import annotations
@@ -21,37 +22,36 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.bop import layout
+from hwangmod.bop.dataset import load_scene_tracks
+from hwangmod.boxes import projected_box
 from hwangmod.classes import HARVEST_RANGE_MM
 from hwangmod.errors import HwangmodError
 from hwangmod.evaluate.data import SplitGT
-from hwangmod.evaluate.ripeness import MIN_VISIB, projected_box
+from hwangmod.evaluate.mot import gt_tracks, mot_path, read_mot, write_mot  # noqa: F401  (read_mot: API)
 from hwangmod.track.harvest import HarvestPlanner
 from hwangmod.track.sort import Sort
 
 
 def scene_frames(gt: SplitGT) -> dict[int, list[int]]:
-    """{scene_id: im_ids in time order}"""
+    """{scene_id: im_ids in time order} (the scene_tracks ``frames`` of a sequence, else im_id order)."""
     out: dict = {}
     for sid, im in sorted(gt.images):
         out.setdefault(sid, []).append(im)
+    dl = layout.DatasetLayout(gt.root)
     for sid in out:
-        p = layout.DatasetLayout(gt.root).scene(gt.split, sid).dir / layout.SCENE_TRACKS
-        if p.exists():
-            out[sid] = [int(f) for f in json.loads(p.read_text())["frames"]]
+        tracks = load_scene_tracks(dl.scene(gt.split, sid))
+        if tracks is not None:
+            out[sid] = tracks["frames"]
     return out
 
 
-def gt_tracks(gt: SplitGT) -> dict[int, dict[int, list]]:
-    """{scene: {im_id: [(track_id, box [x1,y1,x2,y2], obj_id, t), ...]}} of visible fruit (visib >= 0.1)."""
-    out: dict = {}
-    for (sid, im), img in sorted(gt.images.items()):
-        rows = []
-        for g_id, (g, inf) in enumerate(zip(img["gts"], img["infos"])):
-            if inf["visib_fract"] >= MIN_VISIB:
-                box = projected_box(img["K"], g["cam_R_m2c"], g["cam_t_m2c"], gt.models[g["obj_id"]].pts)
-                rows.append((g_id + 1, box, g["obj_id"], g["cam_t_m2c"]))
-        out.setdefault(sid, {})[im] = rows
-    return out
+def mode_counts(results: dict) -> dict[str, int]:
+    """{mode: frames in that mode} over every sequence of :func:`track_split`'s result."""
+    counts: dict = {}
+    for r in results.values():
+        for m in r["modes"]:
+            counts[m["mode"]] = counts.get(m["mode"], 0) + 1
+    return counts
 
 
 def detections_from_gt(gt: SplitGT, noise_px: float = 0.0, drop: float = 0.0, seed: int = 0) -> dict:
@@ -77,7 +77,8 @@ def detections_from_results(results, gt: SplitGT, min_score: float = 0.0) -> dic
         if r["score"] < min_score or key not in gt.images or r["obj_id"] not in gt.models:
             continue
         box = projected_box(gt.images[key]["K"], r["R"], r["t"], gt.models[r["obj_id"]].pts)
-        out.setdefault(key, []).append((box, r["score"], r["obj_id"], r["t"]))
+        if box is not None:  # an estimate behind the camera is no detection
+            out.setdefault(key, []).append((box, r["score"], r["obj_id"], r["t"]))
     return {k: (np.array([v[0] for v in vs]), np.array([v[1] for v in vs]), np.array([v[2] for v in vs], int),
                 np.array([v[3] for v in vs], float)) for k, vs in out.items()}
 
@@ -103,34 +104,10 @@ def track_split(gt: SplitGT, dets: dict, out_dir, max_age: int = 1, min_hits: in
                           "nearest_ripe_mm": plan.nearest_ripe_mm,
                           "tracks": {str(int(i)): {"obj_id": int(c), "t_mm": [round(float(x), 2) for x in tt]}
                                      for i, c, tt in zip(tr.ids, tr.classes, tr.t)}})
-        write_mot(out / f"{sid:06d}.txt", mot)
+        write_mot(mot_path(out_dir, gt.split, sid), mot)
         (out / f"{sid:06d}_modes.json").write_text(json.dumps(modes, indent=1))
         results[sid] = {"mot": mot, "modes": modes}
     return results
-
-
-def write_mot(path, rows) -> None:
-    Path(path).write_text("".join(f"{f},{i},{x:.2f},{y:.2f},{w:.2f},{h:.2f},{s:.4f},-1,-1,-1\n"
-                                  for f, i, x, y, w, h, s in rows))
-
-
-def read_mot(path) -> list[tuple]:
-    """MOT file -> [(frame, id, x, y, w, h, score)]; a malformed line is a FormatError with its number."""
-    from hwangmod.errors import FormatError
-
-    path = Path(path)
-    if not path.exists():
-        raise FormatError("file not found", path)
-    rows = []
-    for n, line in enumerate(path.read_text().splitlines(), start=1):
-        if not line.strip():
-            continue
-        f = line.split(",")
-        try:
-            rows.append((int(float(f[0])), int(float(f[1])), *(float(x) for x in f[2:7])))
-        except (ValueError, IndexError):
-            raise FormatError(f"line {n}: expected frame,id,x,y,w,h,score,...", path) from None
-    return rows
 
 
 def draw_frames(gt: SplitGT, tracked: dict, out_dir, gif: bool = True, max_frames: int | None = None) -> list[Path]:

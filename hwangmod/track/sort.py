@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from hwangmod.boxes import iou_matrix
+
 # filterpy's matrices as SORT sets them. F couples (u, u̇), (v, v̇), (s, ṡ); H observes u, v, s, r; P0, Q, R
 # are diagonal. So P stays block-diagonal: a 2x2 block for (u, u̇), the same for (v, v̇) (identical noise,
 # identical start), a 2x2 block for (s, ṡ) and a scalar for r. The filter below runs those blocks in closed
@@ -57,35 +59,6 @@ def x_to_bbox(x: np.ndarray) -> np.ndarray:
     half *= 0.5
     c = x[:, 0:2]
     return np.concatenate([c - half, c + half], axis=1)
-
-
-def iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of every box in a (N,4) with every box in b (M,4), [x1, y1, x2, y2]."""
-    xx1 = np.maximum(a[:, None, 0], b[None, :, 0])
-    yy1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    xx2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    yy2 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.maximum(0.0, xx2 - xx1) * np.maximum(0.0, yy2 - yy1)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    return inter / (area_a[:, None] + area_b[None, :] - inter)
-
-
-def associate(dets: np.ndarray, trks: np.ndarray, iou_threshold: float = 0.3):
-    """-> (matches (K,2) [det, trk], unmatched det indices, unmatched trk indices), as the original."""
-    if len(trks) == 0 or len(dets) == 0:
-        return np.empty((0, 2), int), np.arange(len(dets)), np.arange(len(trks))
-    iou = iou_matrix(dets, trks)
-    a = iou > iou_threshold
-    if a.sum(1).max() == 1 and a.sum(0).max() == 1:
-        m = np.argwhere(a)
-    else:
-        r, c = linear_sum_assignment(-iou)
-        m = np.stack([r, c], axis=1)
-    m = m[iou[m[:, 0], m[:, 1]] >= iou_threshold] if len(m) else m.reshape(0, 2)
-    um_d = np.setdiff1d(np.arange(len(dets)), m[:, 0], assume_unique=True)
-    um_t = np.setdiff1d(np.arange(len(trks)), m[:, 1], assume_unique=True)
-    return m.astype(int), um_d, um_t
 
 
 @dataclass
@@ -260,7 +233,8 @@ class Sort:
 
 
 def associate_fast(dets: np.ndarray, trks: np.ndarray, iou_threshold: float):
-    """:func:`associate` without the set operations: -> (matches (K,2), unmatched det indices)."""
+    """Match detections (N,4) to predicted track boxes (M,4) as the original SORT's ``associate``:
+    -> (matches (K,2) [det, trk], unmatched det indices, in the original's order)."""
     nd, nt = len(dets), len(trks)
     if nt == 0 or nd == 0:
         return _EMPTY_M, np.arange(nd)

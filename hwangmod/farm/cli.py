@@ -1,0 +1,119 @@
+"""``hwangmod render``, ``hwangmod jobs status`` and ``hwangmod merge`` (thin: parse -> library -> print).
+
+Exit codes: ``render`` 1 when a scene failed, else 0; ``jobs`` and ``merge`` 0. Module-level imports stay
+light: the runner, the executors (and dask, inside the dask executor) load in the run functions.
+"""
+
+from __future__ import annotations
+
+from hwangmod.bop.layout import CAMERA_JSON, MODEL_KINDS
+from hwangmod.errors import HwangmodError
+
+COMMANDS = ("render", "jobs", "merge")
+
+
+def _add_render(sub) -> None:
+    p = sub.add_parser("render", help="render a job spec into a BOP dataset")
+    p.add_argument("job", help="jobs/*.toml")
+    p.add_argument("--out", help="output dataset folder (overrides the job's)")
+    p.add_argument("--scenes", type=int, help="number of scenes (overrides the job's)")
+    p.add_argument("--seed", type=int, help="job seed (overrides the job's)")
+    p.add_argument("--no-progress", action="store_true")
+    f = p.add_argument_group("farm (docs/farm.md)")
+    f.add_argument("--shard", metavar="I/N|auto", help="render scenes k with k mod N == I; 'auto' reads Slurm / "
+                   "Kubernetes / AWS Batch array variables")
+    f.add_argument("--shard-count", type=int, help="shard count for --shard auto (Kubernetes, AWS Batch)")
+    f.add_argument("--max-scenes", type=int, help="stop after rendering this many scenes")
+    g = f.add_mutually_exclusive_group()
+    g.add_argument("--finalize", action="store_true",
+                   help=f"only rebuild {CAMERA_JSON}, {MODEL_KINDS[0]}, summaries, targets")
+    g.add_argument("--no-finalize", action="store_true", help="never rebuild the split files (default: when complete)")
+    f.add_argument("--executor", choices=["inline", "local", "dask"], default="inline",
+                   help="inline: this process; local: --workers shard processes; dask: tasks on --scheduler")
+    f.add_argument("--workers", type=int, default=2, help="local executor: shard processes (default 2)")
+    f.add_argument("--restart-every", type=int, default=50, help="local executor: restart a worker every M scenes")
+    f.add_argument("--scheduler", help="dask executor: scheduler address, e.g. tcp://10.0.0.5:8786")
+    f.add_argument("--shards", type=int, help="dask executor: number of shard tasks (default 4 per worker thread)")
+    p.set_defaults(func=run_render)
+
+
+def _add_jobs(sub) -> None:
+    p = sub.add_parser("jobs", help="render job book-keeping")
+    js = p.add_subparsers(dest="jobs_cmd", metavar="{status}", required=True)
+    s = js.add_parser("status", help="scenes done / total, images/hour, ETA, failed scenes")
+    s.add_argument("job")
+    s.add_argument("--out")
+    s.add_argument("--scenes", type=int)
+    s.add_argument("--json", action="store_true")
+    p.set_defaults(func=run_jobs)
+
+
+def _add_merge(sub) -> None:
+    p = sub.add_parser("merge", help="merge datasets rendered into separate folders")
+    p.add_argument("out")
+    p.add_argument("sources", nargs="+", metavar="DIR")
+    p.add_argument("--link", action="store_true", help="hard-link files instead of copying")
+    p.set_defaults(func=run_merge)
+
+
+_ADDERS = {"render": _add_render, "jobs": _add_jobs, "merge": _add_merge}
+
+
+def add_parser(sub, commands=COMMANDS) -> None:
+    """Register the farm commands named in ``commands`` (default: all, in this order) on ``sub``.
+
+    hwangmod/cli.py registers ``render`` and ``jobs``/``merge`` at different places of the command list.
+    """
+    for name in commands:
+        _ADDERS[name](sub)
+
+
+def run_render(args) -> int:
+    """Render (or only finalize) a job with the chosen executor; 1 when any scene failed."""
+    from hwangmod.farm import executors
+    from hwangmod.farm.runner import finalize_job, render_job
+    from hwangmod.farm.shards import resolve_shard
+
+    if args.max_scenes is not None and args.max_scenes < 1:
+        raise HwangmodError(f"--max-scenes must be at least 1, got {args.max_scenes}")
+    if args.finalize:
+        summary = finalize_job(args.job, out=args.out, scenes=args.scenes, seed=args.seed)
+        print(f"finalized {summary.out}/{summary.split} from {summary.scenes_skipped} complete scenes")
+        return 0
+    progress = not args.no_progress
+    ja = executors.JobArgs(args.job, args.out, args.scenes, args.seed)
+    if args.executor != "inline" and args.shard is not None:
+        raise HwangmodError("--shard runs one shard in this process: use it with --executor inline")
+    if args.executor == "local":
+        summary = executors.run_local(ja, args.workers, args.restart_every, progress=progress)
+    elif args.executor == "dask":
+        if not args.scheduler:
+            raise HwangmodError("--executor dask needs --scheduler ADDRESS")
+        summary = executors.run_dask(ja, args.scheduler, args.shards, progress=progress)
+    else:
+        shard = resolve_shard(args.shard, args.shard_count)
+        summary = render_job(args.job, out=args.out, scenes=args.scenes, seed=args.seed, progress=progress,
+                             shard=shard, max_scenes=args.max_scenes, finalize=False if args.no_finalize else "auto")
+    print(summary.line())
+    return 1 if summary.scenes_failed else 0
+
+
+def run_jobs(args) -> int:
+    """``jobs status``: progress of a job as a table or JSON."""
+    import json
+
+    from hwangmod.farm.status import format_status, job_status
+
+    st = job_status(args.job, out=args.out, scenes=args.scenes)
+    print(json.dumps(st, indent=1) if args.json else format_status(st))
+    return 0
+
+
+def run_merge(args) -> int:
+    """Merge rendered dataset folders into ``args.out``."""
+    from hwangmod.farm.merge import merge
+
+    r = merge(args.out, args.sources, link=args.link)
+    print(f"merged {r['sources']} datasets -> {r['output']}: "
+          + ", ".join(f"{s} {n} scenes" for s, n in r["scenes"].items()))
+    return 0

@@ -1,0 +1,107 @@
+"""What the checkers share, as one object per level instead of long argument lists.
+
+* :class:`RunContext` — per split, sent once to every worker: camera.json, the obj_ids and model points,
+  the options (``sample``, ``depth_tol`` in mm) and the split's ``min_visib_fract``;
+* :class:`SceneContext` — one scene: its layout, its JSON (:class:`hwangmod.bop.dataset.SceneData`), the
+  image ids whose JSON agrees, and the finding sink;
+* :class:`ImageContext` — one image: ``K`` (px), size ``(W, H)``, the raw depth PNG and depth in mm;
+* :class:`Instance` — one GT instance of an image: pose, gt_info record, both masks and their boxes.
+
+Units as in the BOP files: mm, OpenCV camera frame, pixel centres at integer coordinates. Boxes are
+inclusive ``(x1, y1, x2, y2)`` (:func:`hwangmod.boxes.mask_bbox`), None for an empty mask.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hwangmod.bop.dataset import SceneData
+from hwangmod.bop.layout import SceneLayout
+from hwangmod.validate.report import Finding, Sink
+
+
+@dataclass
+class ModelData:
+    """What the image checks need of a model: points for projection, front-facing test and diameter."""
+
+    points: np.ndarray  # (<= PROJ_POINTS, 3) mm, model frame
+    depth_points: np.ndarray  # (<= DEPTH_POINTS, 3) mm, model frame
+    depth_normals: np.ndarray  # (<= DEPTH_POINTS, 3) unit vertex normals
+    diameter: float  # mm
+
+
+@dataclass
+class RunContext:
+    root: Path
+    camera: dict | None  # camera.json (None when unreadable: sizes are then taken from the images)
+    obj_ids: list[int]  # of models/models_info
+    models: dict[int, ModelData]
+    sample: int | None  # images checked per scene (None: all)
+    depth_tol: float  # mm, median |depth - model| at visible pixels
+    min_visib_fract: float  # the split's valid-poses threshold
+
+
+@dataclass
+class SceneContext:
+    run: RunContext
+    sl: SceneLayout
+    data: SceneData
+    sink: Sink
+    im_ids: list[int] = field(default_factory=list)  # images whose three JSON files agree
+
+    @property
+    def cams(self) -> dict[int, dict]:
+        return self.data.camera
+
+    @property
+    def gt(self) -> dict[int, list[dict]]:
+        return self.data.gt
+
+    @property
+    def info(self) -> dict[int, list[dict]]:
+        return self.data.gt_info
+
+
+@dataclass
+class ImageContext:
+    scene: SceneContext
+    im_id: int
+    K: np.ndarray  # 3x3 px
+    size: tuple[int, int]  # (W, H) px
+    depth_raw: np.ndarray  # (H, W) uint16 as stored (0 = invalid)
+    depth_mm: np.ndarray  # (H, W) float32, depth_raw * depth_scale
+    depth_path: Path
+
+    @property
+    def sl(self) -> SceneLayout:
+        return self.scene.sl
+
+    @property
+    def sink(self) -> Sink:
+        return self.scene.sink
+
+
+@dataclass
+class Instance:
+    gt_id: int
+    gt: dict  # scene_gt record: obj_id, cam_R_m2c, cam_t_m2c (mm)
+    info: dict  # scene_gt_info record
+    mask: np.ndarray  # (H, W) bool, amodal silhouette in the image
+    visib: np.ndarray  # (H, W) bool, visible part
+    box: tuple | None  # of ``mask``
+    box_visib: tuple | None  # of ``visib``
+    mask_path: Path
+    visib_path: Path
+
+
+@dataclass
+class SceneResult:
+    findings: list[Finding]
+    images: int
+    images_checked: int
+    instances_checked: int
+    visib: dict  # {im_id: [(obj_id, visib_fract)]} for split-level checks
+    ok: bool

@@ -1,0 +1,67 @@
+"""Model checks: models/ (required) and models_eval/ (optional) PLYs load as triangle meshes and agree
+with their models_info (mm); returns the subsampled points the image checks project."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from hwangmod.bop import jsonio, layout
+from hwangmod.errors import FormatError, MeshError
+from hwangmod.validate.context import ModelData
+from hwangmod.validate.report import Sink
+
+PROJ_POINTS = 300  # model points projected per instance
+DEPTH_POINTS = 600  # front-facing model points compared with the depth image per instance
+INFO_KEYS = ("diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z")
+
+
+def _subsample(n: int, k: int) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, min(n, k)).astype(int))
+
+
+def check_models(root: Path, sink: Sink) -> tuple[dict[int, dict], dict[int, ModelData]]:
+    """-> (models/ models_info {obj_id: record}, {obj_id: ModelData}); every problem goes to ``sink``."""
+    from hwangmod.bop.ply import read_ply_strict, vertex_normals
+    from hwangmod.mesh.info import model_info
+
+    dl = layout.DatasetLayout(root)
+    infos, data = {}, {}
+    for kind in layout.MODEL_KINDS:
+        required = kind == layout.MODEL_KINDS[0]
+        d = dl.models_dir(kind)
+        if not d.is_dir():
+            if required:
+                sink.error(d, f"{d.name}/ folder is missing")
+            continue
+        try:
+            info = jsonio.load_models_info(dl.models_info(kind))
+        except FormatError as exc:
+            sink.format_error(exc)
+            continue
+        if required:
+            infos = info
+        listed = {layout.model_name(o) for o in info}
+        for p in sorted(d.glob("*.ply")):
+            if p.name not in listed:
+                sink.warning(p, f"model not listed in {layout.MODELS_INFO}")
+        for o, rec in sorted(info.items()):
+            p = dl.model(o, kind)
+            try:
+                m = read_ply_strict(p, toolkit_types=True)
+            except MeshError as exc:
+                sink.error(p, exc.message)
+                continue
+            if len(m.faces) == 0:
+                sink.error(p, "model has no faces")
+                continue
+            ref = model_info(m.vertices)
+            for k in INFO_KEYS:
+                if abs(ref[k] - rec[k]) > max(0.01, 1e-4 * ref["diameter"]):
+                    sink.error(dl.models_info(kind), f"obj {o}: {k} is {rec[k]:.4f} but the model gives {ref[k]:.4f} mm")
+            if required:
+                n = vertex_normals(m.vertices, m.faces) if m.normals is None else m.normals
+                i, j = _subsample(len(m.vertices), PROJ_POINTS), _subsample(len(m.vertices), DEPTH_POINTS)
+                data[o] = ModelData(m.vertices[i], m.vertices[j], n[j], ref["diameter"])
+    return infos, data

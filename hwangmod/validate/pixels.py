@@ -1,0 +1,220 @@
+"""Image checks of one image: image sizes and types, mask values, gt_info recomputed from the masks and
+the depth PNG, projected model points inside the amodal mask, depth at visible pixels against the model
+surface at the GT pose (mm). Pixel centres at integer coordinates (OpenCV), boxes inclusive."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from hwangmod import boxes
+from hwangmod.bop import images, layout
+from hwangmod.bop.gt_info import NO_BBOX
+from hwangmod.errors import FormatError
+from hwangmod.geometry import project_cam, transform
+from hwangmod.validate.context import ImageContext, Instance, SceneContext
+from hwangmod.validate.report import Sink
+
+PROJ_MIN_INSIDE = 0.98  # share of projected model points that must fall in the (1 px dilated) mask
+PROJ_MIN_PIXELS = 30  # smaller masks are not judged by projection (a few pixels cannot say much)
+FRONT_MM = 1e-3  # camera-frame z (mm) a model point must exceed to be projected
+DEPTH_MIN_POINTS = 10  # fewer comparable points: the depth check says nothing
+VISIB_TOL = 1e-6
+
+
+def _crop(a: np.ndarray, box) -> np.ndarray:
+    x1, y1, x2, y2 = box
+    return a[y1 : y2 + 1, x1 : x2 + 1]
+
+
+def load_mask_u8(path: Path, sink: Sink, size) -> np.ndarray | None:
+    """An 8-bit single-channel PNG of ``size`` (W, H), or None after reporting why not."""
+    try:
+        raw = np.frombuffer(path.read_bytes(), np.uint8)
+    except OSError:
+        sink.error(path, "mask file is missing")
+        return None
+    im = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    if im is None:
+        sink.error(path, "not a readable PNG (truncated or wrong format)")
+        return None
+    if im.dtype != np.uint8 or im.ndim != 2:
+        sink.error(path, f"mask must be 8-bit single-channel, got {im.dtype} with shape {im.shape}")
+        return None
+    if size is not None and (im.shape[1], im.shape[0]) != size:
+        sink.error(path, f"size {im.shape[1]}x{im.shape[0]} differs from {layout.CAMERA_JSON} {size[0]}x{size[1]}")
+        return None
+    return im
+
+
+def _check_values(im: np.ndarray, box, path, sink: Sink) -> None:
+    crop = _crop(im, box) if box is not None else im[:0]
+    if np.count_nonzero(crop) != np.count_nonzero(crop == 255):
+        sink.error(path, "mask values must be 0 or 255")
+
+
+def _inside_dilated(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Whether each pixel (u, v) or one of its 8 neighbours is set (u, v at least 1 px inside the image)."""
+    hit = np.zeros(u.shape, bool)
+    for dv in (-1, 0, 1):
+        for du in (-1, 0, 1):
+            hit |= mask[v + dv, u + du]
+    return hit
+
+
+def check_gt_info(ic: ImageContext, inst: Instance) -> None:
+    """px counts, visib_fract, bbox_visib and bbox_obj of one instance against its masks and depth."""
+    sink, gi, M, V = ic.sink, inst.info, inst.mask, inst.visib
+    W, H = ic.size
+    w = f"image {ic.im_id} gt {inst.gt_id}"
+    bv, bm = inst.box_visib, inst.box
+    if bv is not None and np.any(_crop(V, bv) & ~_crop(M, bv)):
+        sink.error(inst.visib_path, "mask_visib is not inside mask")
+    n_m, n_v = int(np.count_nonzero(M)), int(np.count_nonzero(V))
+    n_valid = int(np.count_nonzero(_crop(M, bm) & (_crop(ic.depth_raw, bm) > 0))) if bm is not None else 0
+    f = ic.sl.scene_gt_info
+    if gi["px_count_visib"] != n_v:
+        sink.error(f, f"{w}: px_count_visib is {gi['px_count_visib']} but mask_visib has {n_v} pixels")
+    if gi["px_count_valid"] != n_valid:
+        sink.error(f, f"{w}: px_count_valid is {gi['px_count_valid']} but mask ∩ valid depth has {n_valid} pixels")
+    truncated = bm is None or bm[0] == 0 or bm[1] == 0 or bm[2] == W - 1 or bm[3] == H - 1
+    if (gi["px_count_all"] != n_m) if not truncated else (gi["px_count_all"] < n_m):
+        rel = "at least" if truncated else "exactly"
+        sink.error(f, f"{w}: px_count_all is {gi['px_count_all']} but mask has {rel} {n_m} pixels")
+    pa = gi["px_count_all"]
+    vf = gi["px_count_visib"] / pa if pa > 0 else 0.0
+    if abs(gi["visib_fract"] - vf) > VISIB_TOL:
+        sink.error(f, f"{w}: visib_fract is {gi['visib_fract']:.6f} but px_count_visib / px_count_all = {vf:.6f}")
+    want_bv = list(NO_BBOX) if bv is None else boxes.to_bop_xywh(bv)
+    if gi["bbox_visib"] != want_bv:
+        sink.error(f, f"{w}: bbox_visib is {gi['bbox_visib']} but mask_visib gives {want_bv}")
+    bo = gi["bbox_obj"]
+    if n_v == 0:
+        if bo != NO_BBOX:
+            sink.error(f, f"{w}: bbox_obj is {bo} but nothing is visible (expected {NO_BBOX})")
+    elif bo == NO_BBOX or bo[2] < 0 or bo[3] < 0:
+        sink.error(f, f"{w}: bbox_obj is {bo} but the instance is visible")
+    elif bm is not None:
+        # not truncated: bbox_obj is exactly the mask's box; truncated: the mask's box lies inside it
+        clipped = [max(bo[0], 0), max(bo[1], 0), min(bo[0] + bo[2], W - 1), min(bo[1] + bo[3], H - 1)]
+        inimg = list(bm)
+        inside = clipped[0] <= inimg[0] and clipped[1] <= inimg[1] and inimg[2] <= clipped[2] and inimg[3] <= clipped[3]
+        if (clipped != inimg) if not truncated else not inside:
+            sink.error(f, f"{w}: bbox_obj {bo} (as [x0,y0,x1,y1] in the image: {clipped}) disagrees with the "
+                          f"mask's {inimg}")
+
+
+def check_projection(ic: ImageContext, inst: Instance) -> None:
+    """Model points projected at the GT pose fall inside the amodal mask (1 px dilated)."""
+    md, M, g = ic.scene.run.models[inst.gt["obj_id"]], inst.mask, inst.gt
+    p = transform(g["cam_R_m2c"], g["cam_t_m2c"], md.points)
+    front = p[:, 2] > FRONT_MM
+    if not front.any():
+        return
+    uv, _ = project_cam(ic.K, p[front])
+    u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+    H, W = M.shape
+    # one pixel clear of the border: there the true silhouette continues outside the image
+    inside = (u >= 1) & (u < W - 1) & (v >= 1) & (v < H - 1)
+    if np.count_nonzero(M) < PROJ_MIN_PIXELS:
+        return  # too small to judge at pixel precision
+    if inside.sum() < 3 and np.count_nonzero(M[1:-1, 1:-1]) >= PROJ_MIN_PIXELS:
+        ic.sink.error(inst.mask_path, "projected model points fall outside the image although the instance is "
+                                      "visible (pose, units or axes wrong?)")
+        return
+    share = float(_inside_dilated(M, u[inside], v[inside]).mean())
+    if share < PROJ_MIN_INSIDE:
+        ic.sink.error(inst.mask_path, f"only {100 * share:.0f}% of the projected model points fall inside the mask "
+                                      "(pose, units or axes wrong?)")
+
+
+def check_depth(ic: ImageContext, inst: Instance) -> None:
+    """Median |bilinear depth - model z| over front-facing model points seen by this instance <= depth_tol."""
+    md, V, g = ic.scene.run.models[inst.gt["obj_id"]], inst.visib, inst.gt
+    R = g["cam_R_m2c"]
+    p = transform(R, g["cam_t_m2c"], md.depth_points)
+    n = md.depth_normals @ R.T
+    sel = (np.einsum("ij,ij->i", n, p) < 0) & (p[:, 2] > FRONT_MM)
+    if sel.sum() < DEPTH_MIN_POINTS:
+        return
+    uv, z = project_cam(ic.K, p[sel])
+    H, W = V.shape
+    ok = (uv[:, 0] >= 0) & (uv[:, 0] < W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] < H - 1)
+    uv, z = uv[ok], z[ok]
+    u0, v0 = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+    a, b = uv[:, 0] - u0, uv[:, 1] - v0
+    # bilinear depth at the point's sub-pixel position, where all four neighbours see this instance
+    corners = [(v0, u0, (1 - a) * (1 - b)), (v0, u0 + 1, a * (1 - b)), (v0 + 1, u0, (1 - a) * b), (v0 + 1, u0 + 1, a * b)]
+    keep = np.ones(len(z), bool)
+    d = np.zeros(len(z))
+    for vv, uu, wgt in corners:
+        dv = ic.depth_mm[vv, uu]
+        keep &= V[vv, uu] & (dv > 0)
+        d += wgt * dv
+    if keep.sum() < DEPTH_MIN_POINTS:
+        return
+    err = float(np.median(np.abs(d[keep] - z[keep])))
+    tol = ic.scene.run.depth_tol
+    if err > tol:
+        ic.sink.error(ic.depth_path, f"gt {inst.gt_id}: depth at visible pixels differs from the model at the GT "
+                                     f"pose by {err:.1f} mm (median; tolerance {tol:g} mm; depth_scale or pose wrong?)")
+
+
+def _image_context(sc: SceneContext, im_id: int) -> ImageContext | None:
+    """Size from camera.json (or the rgb image) and the depth PNG; None after reporting what is wrong."""
+    cam, sink, sl = sc.cams[im_id], sc.sink, sc.sl
+    size = (sc.run.camera["width"], sc.run.camera["height"]) if sc.run.camera else None
+    rgb_path = sl.find_rgb(im_id)
+    try:
+        w, h = images.header_size(rgb_path)
+        if size is not None and (w, h) != size:
+            sink.error(rgb_path, f"size {w}x{h} differs from {layout.CAMERA_JSON} {size[0]}x{size[1]}")
+        size = size or (w, h)
+    except FormatError as exc:
+        sink.format_error(exc)
+        return None
+    dpath = sl.depth(im_id)
+    try:
+        depth_raw = images.load_depth_raw(dpath)
+    except FormatError as exc:
+        sink.format_error(exc)
+        return None
+    if (depth_raw.shape[1], depth_raw.shape[0]) != size:
+        sink.error(dpath, f"size {depth_raw.shape[1]}x{depth_raw.shape[0]} differs from {size[0]}x{size[1]}")
+        return None
+    depth_mm = depth_raw.astype(np.float32) * np.float32(cam["depth_scale"])
+    return ImageContext(sc, im_id, cam["cam_K"], size, depth_raw, depth_mm, dpath)
+
+
+def _instance(ic: ImageContext, gt_id: int) -> Instance | None:
+    sl, sink, im_id = ic.sl, ic.sink, ic.im_id
+    mpath, vpath = sl.mask(im_id, gt_id), sl.mask_visib(im_id, gt_id)
+    m8, v8 = load_mask_u8(mpath, sink, ic.size), load_mask_u8(vpath, sink, ic.size)
+    if m8 is None or v8 is None:
+        return None
+    bm, bv = boxes.mask_bbox(m8), boxes.mask_bbox(v8)
+    _check_values(m8, bm, mpath, sink)
+    _check_values(v8, bv, vpath, sink)
+    return Instance(gt_id, ic.scene.gt[im_id][gt_id], ic.scene.info[im_id][gt_id], m8 > 0, v8 > 0, bm, bv, mpath, vpath)
+
+
+def check_image(sc: SceneContext, im_id: int) -> tuple[int, list[Instance] | None]:
+    """Every pixel check of one image. -> (instances checked, the instances with a non-empty mask_visib
+    for the COCO check; None when the image could not be read)."""
+    ic = _image_context(sc, im_id)
+    if ic is None:
+        return 0, None
+    visible = []
+    for gt_id in range(len(sc.gt[im_id])):
+        inst = _instance(ic, gt_id)
+        if inst is None:
+            continue
+        check_gt_info(ic, inst)
+        if inst.info["visib_fract"] > 0 and inst.gt["obj_id"] in sc.run.models:
+            check_projection(ic, inst)
+            check_depth(ic, inst)
+        if inst.box_visib is not None:
+            visible.append(inst)
+    return len(sc.gt[im_id]), visible

@@ -1,0 +1,110 @@
+"""Scene JSON and geometry checks: ids agree across scene_camera / scene_gt / scene_gt_info; cam_K is a
+pinhole matrix; poses are rotations, in mm and in front of the camera when visible; the world is static
+across a scene's views (cam_*_w2c consistent with cam_*_m2c within STATIC_MM / STATIC_DEG)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hwangmod.bop import layout
+from hwangmod.geometry import rotation_angle_deg
+from hwangmod.validate.context import SceneContext
+from hwangmod.validate.report import short
+
+STATIC_MM, STATIC_DEG = 1.0, 0.5  # tolerance of the static-world check across a scene's views
+MIN_DISTANCE_MM = 10.0  # a visible object closer than this suggests metres written as mm
+
+
+def check_json_ids(sc: SceneContext) -> list[int]:
+    """Ids missing from or extra in scene_camera / scene_gt_info; returns the images all three agree on
+    (same id, as many gt_info entries as gt entries)."""
+    sl, sink, cams, sgt, info = sc.sl, sc.sink, sc.cams, sc.gt, sc.info
+    gt_name = sl.scene_gt.name
+    ids_g = set(sgt)
+    for path, ids in ((sl.scene_camera, set(cams)), (sl.scene_gt_info, set(info))):
+        missing, extra = sorted(ids_g - ids), sorted(ids - ids_g)
+        if missing:
+            sink.error(path, f"image ids {short(missing)} of {gt_name} are missing")
+        if extra:
+            sink.error(path, f"image ids {short(extra)} are not in {gt_name}")
+    common = sorted(ids_g & set(cams) & set(info))
+    for im_id in common:
+        if len(sgt[im_id]) != len(info[im_id]):
+            sink.error(sl.scene_gt_info, f"image {im_id}: {len(info[im_id])} entries but {gt_name} has {len(sgt[im_id])}")
+    return [i for i in common if len(sgt[i]) == len(info[i])]
+
+
+def _is_rotation(R) -> tuple[bool, float]:
+    det = float(np.linalg.det(R))
+    return abs(det - 1) <= 1e-4 and np.allclose(R @ R.T, np.eye(3), atol=1e-4), det
+
+
+def _check_camera(sc: SceneContext, im_id: int) -> None:
+    c, cam, sink, f = sc.cams[im_id], sc.run.camera, sc.sink, sc.sl.scene_camera
+    K = c["cam_K"]
+    where = f"image {im_id}"
+    if not (K[0, 0] > 0 and K[1, 1] > 0 and K[0, 1] == 0 and K[1, 0] == 0 and np.allclose(K[2], [0, 0, 1])):
+        sink.error(f, f"{where}: cam_K is not a pinhole matrix [[fx,0,cx],[0,fy,cy],[0,0,1]]")
+    elif cam is not None:
+        W, H = cam["width"], cam["height"]
+        if not (0 <= K[0, 2] <= W and 0 <= K[1, 2] <= H):
+            sink.error(f, f"{where}: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) outside the {W}x{H} image")
+        if not np.allclose(K, cam["K"], rtol=1e-6, atol=1e-6):
+            sink.warning(f, f"{where}: cam_K differs from {layout.CAMERA_JSON}")
+    if c["depth_scale"] <= 0:
+        sink.error(f, f"{where}: depth_scale must be positive, got {c['depth_scale']}")
+
+
+def _check_poses(sc: SceneContext, im_id: int) -> None:
+    sink, f = sc.sink, sc.sl.scene_gt
+    for gt_id, g in enumerate(sc.gt[im_id]):
+        w = f"image {im_id} gt {gt_id}"
+        R, t = g["cam_R_m2c"], g["cam_t_m2c"]
+        ok, det = _is_rotation(R)
+        if not ok:
+            sink.error(f, f"{w}: cam_R_m2c is not a rotation (det {det:+.4f}, R Rᵀ ≠ I)")
+        if g["obj_id"] not in sc.run.obj_ids:
+            sink.error(f, f"{w}: obj_id {g['obj_id']} is not in {layout.MODELS_INFO}")
+        if sc.info[im_id][gt_id]["visib_fract"] <= 0:
+            continue  # a hidden object may be anywhere, even behind the camera (all objects are listed)
+        if t[2] <= 0:
+            sink.error(f, f"{w}: cam_t_m2c z = {t[2]:.3f} mm, behind the camera although visible")
+        elif np.linalg.norm(t) < MIN_DISTANCE_MM:
+            sink.error(f, f"{w}: cam_t_m2c = {np.round(t, 4).tolist()} is {np.linalg.norm(t):.3f} mm from "
+                       "the camera (metres instead of mm?)")
+
+
+def _check_static_world(sc: SceneContext) -> None:
+    """The model->world pose of each gt_id is the same in every view that has cam_R_w2c/cam_t_w2c."""
+    sink, f, im_ids = sc.sink, sc.sl.scene_camera, sc.im_ids
+    with_w2c = [i for i in im_ids if "cam_R_w2c" in sc.cams[i]]
+    if with_w2c and len(with_w2c) != len(im_ids):
+        sink.error(f, f"cam_R_w2c/cam_t_w2c given for {len(with_w2c)} of {len(im_ids)} images")
+    ref = None
+    for im_id in with_w2c:
+        c = sc.cams[im_id]
+        Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
+        ok, det = _is_rotation(Rw)
+        if not ok:
+            sink.error(f, f"image {im_id}: cam_R_w2c is not a rotation (det {det:+.4f})")
+            return
+        poses = [(g["obj_id"], Rw.T @ g["cam_R_m2c"], Rw.T @ (g["cam_t_m2c"] - tw)) for g in sc.gt[im_id]]
+        if ref is None:
+            ref = (im_id, poses)
+            continue
+        if [p[0] for p in poses] != [p[0] for p in ref[1]]:
+            continue  # different object lists: not comparable
+        for gt_id, ((_, R1, t1), (_, R0, t0)) in enumerate(zip(poses, ref[1])):
+            dt, da = float(np.linalg.norm(t1 - t0)), rotation_angle_deg(R1 @ R0.T)
+            if dt > STATIC_MM or da > STATIC_DEG:
+                sink.error(f, f"image {im_id}: gt {gt_id} moves {dt:.1f} mm / {da:.1f}° in the world "
+                           f"relative to image {ref[0]} (cam_R_w2c/cam_t_w2c inconsistent with cam_R_m2c/cam_t_m2c)")
+                break
+
+
+def check_geometry(sc: SceneContext) -> None:
+    """Camera and pose geometry of every image in ``sc.im_ids``, then the static-world check."""
+    for im_id in sc.im_ids:
+        _check_camera(sc, im_id)
+        _check_poses(sc, im_id)
+    _check_static_world(sc)
