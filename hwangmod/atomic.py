@@ -23,7 +23,8 @@ def temp_path(path) -> Path:
 def atomic_path(path):
     """Yield a temporary path to write; on success it is renamed onto ``path``, on error removed.
 
-    For writers that want a file name (``cv2.imwrite``, ``torch.save``). Creates the parent folder.
+    For writers that take a file name and do not infer the format from its suffix (``torch.save``,
+    ``np.save`` to a file object); the temporary name ends in ``.tmp-<pid>``. Creates the parent folder.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

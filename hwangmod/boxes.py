@@ -5,6 +5,8 @@ Convention (every box in hwangmod's code, unless a file format says otherwise):
 * a projected box spans the projected points' centres (no +1 on the max corner);
 * points with z <= :data:`NEAR` (mm, camera frame) are dropped; a box of no point is ``None``.
 
+Training code gets pixel-edge boxes from :class:`hwangmod.data.BopDataset` (``[x1, y1, x2 + 1, y2 + 1]``
+of the BOP box, so they scale exactly when the image is resized); that is the one other convention.
 File formats convert at their edge: BOP's ``bbox_obj``/``bbox_visib`` are ``[x, y, x2 - x1, y2 - y1]``
 (:func:`to_bop_xywh`), COCO's ``bbox`` adds one pixel (:func:`to_coco_xywh`). Imports numpy and
 hwangmod.geometry only, so every layer may use it.
@@ -46,7 +48,7 @@ def mask_bbox(mask, offset=(0, 0)) -> tuple[int, int, int, int] | None:
     rows = np.flatnonzero(m.any(axis=1))
     if rows.size == 0:
         return None
-    cols = np.flatnonzero(m.any(axis=0))
+    cols = np.flatnonzero(m[rows[0] : rows[-1] + 1].any(axis=0))  # columns over the row span only
     ox, oy = int(offset[0]), int(offset[1])
     return int(cols[0]) - ox, int(rows[0]) - oy, int(cols[-1]) - ox, int(rows[-1]) - oy
 
@@ -61,12 +63,6 @@ def to_coco_xywh(box) -> list[int]:
     """Inclusive pixel box -> COCO ``[x, y, w, h]`` with ``w = x2 - x1 + 1`` (pycocotools' toBbox)."""
     x1, y1, x2, y2 = (int(v) for v in box)
     return [x1, y1, x2 - x1 + 1, y2 - y1 + 1]
-
-
-def area(b) -> np.ndarray:
-    """Area of boxes (N,4) (or one box (4,)), ``(x2 - x1) * (y2 - y1)``."""
-    b = np.asarray(b, float)
-    return (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])
 
 
 def iou_matrix(a, b) -> np.ndarray:

@@ -103,7 +103,7 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
         jsonio.save_scene_gt_info(dst.scene_gt_info, sinfo)
         rebuild_scene_files(dst, dataset_name(out, "mix"), obj_ids, cam["width"], cam["height"])
     write_split_files(out, split, obj_ids)
-    jsonio.save_json(dl_out.split_dir(split) / "mix_manifest.json", manifest)
+    jsonio.save_json(dl_out.split_dir(split) / layout.MIX_MANIFEST, manifest)
     return {"images": len(chosen), "per_source": counts, "scenes": (len(chosen) + SCENE_MAX - 1) // SCENE_MAX}
 
 
@@ -159,5 +159,5 @@ def split_dataset(root, split: str, parts: dict[str, float], out=None, seed: int
             shutil.copytree(dl.scene(split, sid).dir, dl_out.scene(name, new).dir, copy_function=copy)
             manifest.setdefault(name, {})[str(new)] = {"source_split": split, "scene_id": sid}
         write_split_files(out, name, obj_ids)
-        jsonio.save_json(dl_out.split_dir(name) / "split_manifest.json", manifest[name] if name in manifest else {})
+        jsonio.save_json(dl_out.split_dir(name) / layout.SPLIT_MANIFEST, manifest[name] if name in manifest else {})
     return {name: n for name, n in zip(parts, counts)}

@@ -28,16 +28,7 @@ import numpy as np
 from hwangmod.bop import images, layout
 from hwangmod.bop.dataset import load_scene
 from hwangmod.errors import HwangmodError
-
-
-def scale_K(K, sx: float, sy: float) -> np.ndarray:
-    """Intrinsics after resizing an image by (sx, sy) with OpenCV pixel centres: u' = sx (u + 0.5) − 0.5."""
-    K = np.asarray(K, float).copy()
-    K[0, 0] *= sx
-    K[0, 2] = sx * (K[0, 2] + 0.5) - 0.5
-    K[1, 1] *= sy
-    K[1, 2] = sy * (K[1, 2] + 0.5) - 0.5
-    return K
+from hwangmod.geometry import scale_intrinsics
 
 
 class BopDataset:
@@ -90,7 +81,7 @@ class BopDataset:
 
             W0, H0 = header_size(sl.find_rgb(im))
             sx, sy = self.size[0] / W0, self.size[1] / H0
-            K = scale_K(K, sx, sy)
+            K = scale_intrinsics(K, sx, sy)
 
         def box(b):
             if b[0] == -1 and b[2] == -1:

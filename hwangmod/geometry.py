@@ -98,6 +98,16 @@ def intrinsics(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
 
 
+def scale_intrinsics(K, sx: float, sy: float) -> np.ndarray:
+    """Intrinsics after resizing an image by (sx, sy), OpenCV pixel centres kept: u' = sx (u + 0.5) - 0.5."""
+    K = np.asarray(K, float).copy()
+    K[0, 0] *= sx
+    K[0, 2] = sx * (K[0, 2] + 0.5) - 0.5
+    K[1, 1] *= sy
+    K[1, 2] = sy * (K[1, 2] + 0.5) - 0.5
+    return K
+
+
 def transform(R, t, pts) -> np.ndarray:
     """Apply X' = R X + t to an (N, 3) array."""
     return np.asarray(pts, float) @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3)

@@ -163,3 +163,15 @@ def test_scene_tracks_roundtrip_and_bad_file(tmp_path):
     sl.scene_tracks.write_text("[1, 2]")
     with pytest.raises(FormatError):
         dataset.load_scene_tracks(sl)
+
+
+def test_writer_omits_world_pose_of_an_image_without_one(tmp_path):
+    """A View with R_w2c = None (a real image) gets no cam_R_w2c/cam_t_w2c keys, and the file loads back."""
+    from hwangmod.bop.writer import View, write_scene
+
+    d = np.full((12, 16), 500.0)
+    write_scene(tmp_path / "000000", "train", "t", K, 0.1, [View(np.zeros((12, 16, 3), np.uint8), d, [])], [1])
+    text = (tmp_path / "000000" / "scene_camera.json").read_text()
+    assert "w2c" not in text and "null" not in text
+    cams = jsonio.load_scene_camera(tmp_path / "000000" / "scene_camera.json")
+    assert set(cams[0]) == {"cam_K", "depth_scale"}

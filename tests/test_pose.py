@@ -10,9 +10,10 @@ torch = pytest.importorskip("torch")
 
 from conftest import write_job  # noqa: E402
 from hwangmod.cli import main  # noqa: E402
-from hwangmod.data import BopDataset, MixedDataset, scale_K  # noqa: E402
+from hwangmod.data import BopDataset, MixedDataset  # noqa: E402
 from hwangmod.evaluate import pose_error as pe  # noqa: E402
 from hwangmod.farm.runner import render_job  # noqa: E402
+from hwangmod.geometry import scale_intrinsics  # noqa: E402
 from hwangmod.pose.augment import augment_6d  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, project_centre, translation_from_centre  # noqa: E402
 from hwangmod.pose.losses import transformation_loss  # noqa: E402
@@ -105,7 +106,7 @@ def test_dataset_resize_filters_and_mixing(ds):
     small = BopDataset(ds, "train_pbr", size=(80, 60), masks=True)
     a, b = full[0], small[0]
     assert b["image"].shape == (60, 80, 3) and b["masks"].shape[1:] == (60, 80)
-    assert np.allclose(b["K"], scale_K(a["K"], 0.5, 0.5)) and b["K"][0, 2] == pytest.approx(0.5 * (a["K"][0, 2] + 0.5) - 0.5)
+    assert np.allclose(b["K"], scale_intrinsics(a["K"], 0.5, 0.5)) and b["K"][0, 2] == pytest.approx(0.5 * (a["K"][0, 2] + 0.5) - 0.5)
     # expected from the JSON files read by hand: images with a visible instance of each class
     scene_dirs = sorted(d for d in (ds / "train_pbr").iterdir() if d.is_dir())
     shown = {1: [], 2: []}

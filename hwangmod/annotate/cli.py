@@ -10,8 +10,6 @@ from __future__ import annotations
 from hwangmod.bop.layout import CAMERA_CALIBRATION, CAMERA_JSON, MODEL_KINDS
 from hwangmod.errors import HwangmodError
 
-COMMANDS = ("calibrate", "annotate", "mix", "split")
-
 
 def add_parser(sub) -> None:
     """Register calibrate, annotate, mix and split (in this order) on the top-level subparsers ``sub``."""

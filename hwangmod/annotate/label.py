@@ -113,7 +113,7 @@ def add_image(dataset, split: str, image, camera_json, points_json, scene_id: in
     if not dl.camera.exists():
         jsonio.save_camera(dl.camera, W, H, K, depth_scale)
     for kind in layout.MODEL_KINDS:  # models/ from --models, models_eval/ from its sibling folder
-        src = models_dir if kind == layout.MODEL_KINDS[0] else models_dir.parent / kind
+        src = models_dir if kind == layout.MODELS else layout.eval_models_beside(models_dir)
         dst = dl.models_dir(kind)
         if src.is_dir() and not dst.exists() and src.resolve() != dst.resolve():
             shutil.copytree(src, dst)

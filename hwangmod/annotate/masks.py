@@ -2,9 +2,9 @@
 
 Input: the image's intrinsics ``K`` and size, each instance's model-to-camera pose (``R`` 3x3, ``t`` mm,
 OpenCV camera frame), the models (vertices in mm, faces), the instance pass (``index``: instance ``g`` is
-seen where ``index == g + 1``; other ids are occluders or background) and the scene depth (planar Z, mm,
-0 = invalid). The renderer (farm/runner.py, from its index pass), real-image labelling (annotate/label.py,
-from a rasterisation of the labelled fruit) and compose all use :func:`annotate_image`.
+seen where ``index == index_pass.fruit_index(g)``; other ids are occluders or background) and the scene
+depth (planar Z, mm, 0 = invalid). The renderer (farm/runner.py, from its index pass), real-image labelling (annotate/label.py,
+from a rasterisation of the labelled fruit) both use :func:`annotate_image`; mix copies finished annotations.
 
 * visible mask: from the instance pass (exact: a leaf touching a fruit does not count as fruit), or,
   with ``visibility="depth_test"``, the toolkit's depth test (``delta_mm``) against the scene depth;
@@ -22,7 +22,9 @@ import numpy as np
 
 from hwangmod.bop import gt_info as gti
 from hwangmod.bop.writer import Instance
-from hwangmod.geometry import project_cam, transform
+from hwangmod.boxes import projected_box_cam
+from hwangmod.geometry import transform
+from hwangmod.index_pass import fruit_index
 from hwangmod.raster import rasterize, silhouette
 
 VISIBILITY_MODES = ("instance", "depth_test")
@@ -37,15 +39,13 @@ def amodal_canvas(K, width: int, height: int, verts_cam, faces):
     the canvas; a mesh entirely behind the camera gives an empty 1 x 1 canvas.
     """
     K = np.asarray(K, float)
-    uv, z = project_cam(K, verts_cam)
-    front = z > 1e-6
-    if not front.any():
+    box = projected_box_cam(K, verts_cam)
+    if box is None:
         return np.zeros((1, 1), bool), (0, 0)
-    u, v = uv[front, 0], uv[front, 1]
-    x0 = int(np.clip(np.floor(u.min()) - 1, -width, 2 * width - 1))
-    x1 = int(np.clip(np.ceil(u.max()) + 1, -width, 2 * width - 1))
-    y0 = int(np.clip(np.floor(v.min()) - 1, -height, 2 * height - 1))
-    y1 = int(np.clip(np.ceil(v.max()) + 1, -height, 2 * height - 1))
+    x0 = int(np.clip(np.floor(box[0]) - 1, -width, 2 * width - 1))
+    x1 = int(np.clip(np.ceil(box[2]) + 1, -width, 2 * width - 1))
+    y0 = int(np.clip(np.floor(box[1]) - 1, -height, 2 * height - 1))
+    y1 = int(np.clip(np.ceil(box[3]) + 1, -height, 2 * height - 1))
     Kc = K.copy()
     Kc[0, 2] -= x0
     Kc[1, 2] -= y0
@@ -57,8 +57,8 @@ def annotate_image(K, width: int, height: int, poses, models, index, depth_mm, v
     """One :class:`~hwangmod.bop.writer.Instance` per pose, in gt_id order.
 
     ``poses``: [(obj_id, R_m2c (3,3), t_m2c (3,) mm)]; ``models``: {obj_id: mesh with ``vertices`` (N,3)
-    mm and ``faces`` (M,3)}; ``index`` (H,W) int: instance g is seen where it equals g + 1 (used in
-    ``"instance"`` mode); ``depth_mm`` (H,W): scene depth, 0 = invalid.
+    mm and ``faces`` (M,3)}; ``index`` (H,W) int: instance g is seen where it equals
+    ``index_pass.fruit_index(g)`` (used in ``"instance"`` mode); ``depth_mm`` (H,W): scene depth, 0 = invalid.
     """
     if visibility not in VISIBILITY_MODES:
         raise ValueError(f"visibility must be one of {VISIBILITY_MODES}, got {visibility!r}")
@@ -72,7 +72,7 @@ def annotate_image(K, width: int, height: int, poses, models, index, depth_mm, v
             d_obj, _ = rasterize(K, width, height, [(vc, m.faces)])
             visib = gti.visib_mask_depth_test(depth_mm, d_obj, K, delta_mm)
         else:
-            visib = index == g + 1
+            visib = index == fruit_index(g)
         out.append(Instance(obj_id, R, t, gti.image_silhouette(canvas, pad, visib), visib,
                             gti.calc_gt_info(canvas, pad, visib, depth_mm)))
     return out
@@ -80,6 +80,6 @@ def annotate_image(K, width: int, height: int, poses, models, index, depth_mm, v
 
 def label_poses(K, width: int, height: int, poses, models):
     """The real-image path's passes: the labelled fruit rasterised at their poses (no other surface is
-    known). -> (depth_mm (H,W), index (H,W)) in the renderer's conventions (instance g has id g + 1)."""
+    known). -> (depth_mm (H,W), index (H,W)) in the renderer's conventions (:mod:`hwangmod.index_pass`)."""
     meshes = [(transform(R, t, models[o].vertices), models[o].faces) for o, R, t in poses]
-    return rasterize(K, width, height, meshes)
+    return rasterize(K, width, height, meshes, ids=[fruit_index(g) for g in range(len(poses))])

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hwangmod.bop import jsonio
-from hwangmod.bop.layout import MODEL_KINDS, MODELS_INFO, DatasetLayout, SceneLayout, model_name
+from hwangmod.bop.layout import MODEL_KINDS, MODELS, MODELS_EVAL, MODELS_INFO, DatasetLayout, SceneLayout, model_name
 from hwangmod.errors import FormatError, HwangmodError
 
 
@@ -66,7 +66,7 @@ def load_models(models_dir, obj_ids=None, toolkit_types: bool = False) -> tuple[
 
 def eval_models_dir(dl: DatasetLayout) -> Path:
     """models_eval/ when it has a models_info.json, else models/ (the evaluators' models)."""
-    return dl.models_dir("models_eval") if dl.models_info("models_eval").exists() else dl.models_dir("models")
+    return dl.models_dir(MODELS_EVAL) if dl.models_info(MODELS_EVAL).exists() else dl.models_dir(MODELS)
 
 
 def model_obj_ids(dl: DatasetLayout) -> list[int]:
@@ -74,16 +74,27 @@ def model_obj_ids(dl: DatasetLayout) -> list[int]:
     return sorted(jsonio.load_models_info(dl.models_info()))
 
 
-def load_min_visib_fract(dl: DatasetLayout, split: str) -> float:
-    """The ``min_visib_fract`` a split was made with, from its valid_poses_summary.json; 0.0 (the default
-    rule, visible = visib_fract > 0) when the file is absent or unreadable (validate reports a bad file)."""
+def read_min_visib_fract(dl: DatasetLayout, split: str) -> float | None:
+    """The ``min_visib_fract`` a split was made with, from its valid_poses_summary.json; None when the
+    file is absent (0.0 when it lacks the key); FormatError naming the file when it is not a summary."""
     p = dl.valid_poses_summary(split)
     if not p.exists():
-        return 0.0
+        return None
+    d = jsonio.load_json(p)
     try:
-        return float(jsonio.load_json(p).get("min_visib_fract", 0.0))
-    except (FormatError, AttributeError, TypeError, ValueError):
+        return float(d.get("min_visib_fract", 0.0))
+    except (AttributeError, TypeError, ValueError):
+        raise FormatError("expected an object with a numeric 'min_visib_fract'", p) from None
+
+
+def load_min_visib_fract(dl: DatasetLayout, split: str) -> float:
+    """:func:`read_min_visib_fract`, lenient: 0.0 (the default rule, visible = visib_fract > 0) when the
+    file is absent or unreadable (validate reports a bad file)."""
+    try:
+        v = read_min_visib_fract(dl, split)
+    except FormatError:
         return 0.0
+    return 0.0 if v is None else v
 
 
 # ---------------------------------------------------------------- scene_tracks.json

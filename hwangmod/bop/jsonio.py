@@ -186,7 +186,8 @@ def save_scene_camera(path, scene_camera: dict) -> None:
             rec["cam_R_w2c"] = np.asarray(e["cam_R_w2c"], float).reshape(9)
             rec["cam_t_w2c"] = np.asarray(e["cam_t_w2c"], float).reshape(3)
         for k, v in e.items():
-            rec.setdefault(k, v)
+            if v is not None:  # an image without a world frame has no cam_R_w2c / cam_t_w2c keys at all
+                rec.setdefault(k, v)
         out[int(im_id)] = rec
     save_json(path, out)
 

@@ -23,10 +23,17 @@ MODELS_INFO = "models_info.json"
 MODEL_KINDS = ("models", "models_eval")  # the model folders of a dataset (models_eval optional)
 MODELS, MODELS_EVAL = MODEL_KINDS
 MERGE_MANIFEST = "merge_manifest.json"  # hwangmod merge: where each scene came from
+MIX_MANIFEST = "mix_manifest.json"  # hwangmod mix, in the split: where each image came from
+SPLIT_MANIFEST = "split_manifest.json"  # hwangmod split, in each part: where each scene came from
 SCENE_SPEC = "scene_spec.json"
 SCENE_TRACKS = "scene_tracks.json"
 TARGETS_BOP19 = "test_targets_bop19.json"
 TARGETS_BOP24 = "test_targets_bop24.json"
+DATASET_INFO = "dataset_info.md"  # BOP's free-text description at the dataset root (optional)
+# the files each level of a dataset may hold (validate warns about any other non-hidden file there)
+ROOT_FILES = (CAMERA_JSON, CAMERA_CALIBRATION, DATASET_INFO, MERGE_MANIFEST, TARGETS_BOP19, TARGETS_BOP24)
+SPLIT_FILES = (VALID_POSES_SUMMARY, MIX_MANIFEST, SPLIT_MANIFEST)
+SCENE_FILES = (SCENE_CAMERA, SCENE_GT, SCENE_GT_INFO, SCENE_GT_COCO, VALID_POSES_TXT, SCENE_SPEC, SCENE_TRACKS)
 
 
 IMAGE_DIRS = ("rgb", "depth", "depth_noisy", "mask", "mask_visib")  # image folders of a scene
@@ -36,6 +43,11 @@ RGB_DIR, DEPTH_DIR, DEPTH_NOISY_DIR, MASK_DIR, MASK_VISIB_DIR = IMAGE_DIRS
 def is_pbr_split(split: str) -> bool:
     """The toolkit's rule: rgb is .jpg only when the split type is 'pbr' (train_pbr, ...)."""
     return split.split("_")[-1] == "pbr" if "_" in split else split == "pbr"
+
+
+def eval_models_beside(models_dir) -> Path:
+    """The models_eval/ folder that belongs to a models/ folder: its sibling (the dataset layout)."""
+    return Path(models_dir).parent / MODELS_EVAL
 
 
 def model_name(obj_id: int) -> str:

@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from hwangmod.bop.layout import eval_models_beside
 from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
@@ -117,7 +118,7 @@ def load_job(path, out=None, scenes=None, seed=None) -> JobSpec:
     j = d["job"]
     for k in ("scene", "output", "models", "occluders"):
         j[k] = _resolve(base, j[k])
-    j["models_eval"] = _resolve(base, j["models_eval"]) if j["models_eval"] else str(Path(j["models"]).parent / "models_eval")
+    j["models_eval"] = _resolve(base, j["models_eval"]) if j["models_eval"] else str(eval_models_beside(j["models"]))
     if out is not None:
         j["output"] = str(Path(out).resolve())
     if scenes is not None:

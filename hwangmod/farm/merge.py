@@ -16,7 +16,7 @@ from pathlib import Path
 
 from hwangmod.atomic import copy_atomic, temp_path
 from hwangmod.bop import jsonio, layout
-from hwangmod.bop.dataset import model_obj_ids, require_same_models, shared_files
+from hwangmod.bop.dataset import model_obj_ids, read_min_visib_fract, require_same_models, shared_files
 from hwangmod.bop.writer import write_split_files
 from hwangmod.errors import HwangmodError
 
@@ -42,11 +42,10 @@ def _copy_scene(src: Path, dst: Path, link: bool) -> None:
 
 def _min_visib_fract(dl: layout.DatasetLayout, split: str, seen: dict[str, float]) -> None:
     """Record a source split's min_visib_fract in ``seen``; refuse one that differs from earlier sources'."""
-    summ = dl.valid_poses_summary(split)
-    if summ.exists():
-        v = float(jsonio.load_json(summ).get("min_visib_fract", 0.0))
-        if seen.setdefault(split, v) != v:
-            raise HwangmodError(f"min_visib_fract {v} differs from the other sources' {seen[split]}", summ)
+    v = read_min_visib_fract(dl, split)
+    if v is not None and seen.setdefault(split, v) != v:
+        raise HwangmodError(f"min_visib_fract {v} differs from the other sources' {seen[split]}",
+                            dl.valid_poses_summary(split))
 
 
 def merge(out, sources, link: bool = False) -> dict:

@@ -51,11 +51,6 @@ def add_parser(sub) -> None:
     e.set_defaults(func=run_e2e)
 
 
-def run(args) -> int:
-    """Dispatch on ``args.cmd`` (``train`` | ``predict`` | ``e2e``)."""
-    return {"train": run_train, "predict": run_predict, "e2e": run_e2e}[args.cmd](args)
-
-
 def run_train(args) -> int:
     require("torch", "train")
     from hwangmod.pose.train import Trainer

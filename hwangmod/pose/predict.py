@@ -20,7 +20,7 @@ from hwangmod.errors import require
 
 torch = require("torch", "train")
 
-from hwangmod.data import scale_K  # noqa: E402
+from hwangmod.geometry import scale_intrinsics  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
 from hwangmod.pose.model import STRIDE, EfficientPose, PoseConfig  # noqa: E402
 from hwangmod.pose.train import load_checkpoint  # noqa: E402
@@ -83,7 +83,7 @@ class Predictor:
         sx, sy = W / W0, H / H0
         im = cv2.resize(rgb, (W, H), interpolation=cv2.INTER_AREA) if (W, H) != (W0, H0) else rgb
         x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float()[None] / 255.0
-        dets = decode(self.model(x), scale_K(K, sx, sy), self.min_score)
+        dets = decode(self.model(x), scale_intrinsics(K, sx, sy), self.min_score)
         out = []
         for o, s, b, R, t in dets:
             box = np.array([(b[0] + 0.5) / sx - 0.5, (b[1] + 0.5) / sy - 0.5, (b[2] + 0.5) / sx - 0.5, (b[3] + 0.5) / sy - 0.5])

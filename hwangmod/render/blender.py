@@ -16,8 +16,9 @@ import numpy as np
 
 from hwangmod.errors import require
 from hwangmod.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
+from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render.exr import read_passes
-from hwangmod.scene.spec import DOME_ID, OCCLUDER_ID0, SceneSpec, View, fruit_index
+from hwangmod.scene.spec import SceneSpec, View
 
 
 def _bpy():

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from hwangmod.index_pass import OCCLUDER_ID0, fruit_index
 from hwangmod.raster import rasterize
-from hwangmod.scene.spec import OCCLUDER_ID0, SceneSpec, View, fruit_index, posed_meshes
+from hwangmod.scene.spec import SceneSpec, View, posed_meshes
 
 SKY_RGB = np.array([150, 180, 210], np.uint8)
 

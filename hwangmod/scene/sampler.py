@@ -18,7 +18,7 @@ import numpy as np
 from hwangmod.bop.layout import model_name
 from hwangmod.classes import NAME_TO_OBJ_ID
 from hwangmod.errors import HwangmodError
-from hwangmod.geometry import look_at, random_rotation, rot_about, transform
+from hwangmod.geometry import look_at, random_rotation, rot_about, scale_intrinsics, transform
 from hwangmod.raster import rasterize
 from hwangmod.scene.assets import SceneAssets, Shape, shapes_collide
 from hwangmod.scene.spec import SPEC_VERSION, SamplingInputs, SceneSpec, posed_meshes
@@ -296,11 +296,7 @@ def resample_hidden_views(rng, preset, inputs: SamplingInputs, assets, fruits, o
 
 def _small_camera(inputs: SamplingInputs, factor: int = VISIBILITY_DOWNSCALE):
     """K, width, height of the image downscaled by ``factor`` (pixel centres kept: u' = (u + 0.5) / f - 0.5)."""
-    K = np.array(inputs.K, float)
-    cx, cy = K[0, 2], K[1, 2]
-    K[:2] /= factor
-    K[0, 2] = (cx + 0.5) / factor - 0.5
-    K[1, 2] = (cy + 0.5) / factor - 0.5
+    K = scale_intrinsics(inputs.K, 1.0 / factor, 1.0 / factor)
     return K, max(1, inputs.width // factor), max(1, inputs.height // factor)
 
 

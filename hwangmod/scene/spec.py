@@ -27,12 +27,9 @@ import numpy as np
 
 from hwangmod.bop.jsonio import load_json, save_json, to_plain
 from hwangmod.geometry import model_to_camera, transform
+from hwangmod.index_pass import DOME_ID, FRUIT_ID0, OCCLUDER_ID0, SKY_ID, fruit_index  # noqa: F401 (the spec's ids)
 
 SPEC_VERSION = 1
-SKY_ID = 0  # index pass where no surface is hit (or the sky shows)
-FRUIT_ID0 = 1  # fruit gt_id g -> index FRUIT_ID0 + g
-OCCLUDER_ID0 = 1000  # occluder j -> index OCCLUDER_ID0 + j (leaves and branches, in spec["occluders"] order)
-DOME_ID = 999  # the background dome (kinds other than "sky")
 
 
 class Appearance(TypedDict):
@@ -148,11 +145,6 @@ class SamplingInputs:
     height: int
     K: np.ndarray
     sequence: dict | None = None
-
-
-def fruit_index(gt_id: int) -> int:
-    """The index-pass id of fruit ``gt_id``."""
-    return FRUIT_ID0 + gt_id
 
 
 def posed_meshes(fruits, occluders, assets, R_w2c, t_w2c):
