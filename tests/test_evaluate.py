@@ -211,3 +211,111 @@ def test_bounded_symmetry_search_equals_brute_force(gt):
 
         want = min(np.linalg.norm(px(qe) - px(q), axis=1).max() for q in full)
         assert pe.mspd(Re, te_, Rg, tg, K, m.pts, syms) == pytest.approx(want)
+
+
+def _with_duplicate(gt, key, gid, shift_mm, visib=0.05):
+    """A copy of the split where image ``key`` gains a low-visibility GT of the same object as GT
+    ``gid``, ``shift_mm`` away (x, camera frame): not a valid target (visib < 0.1, not in inst_count)."""
+    import copy
+
+    g2 = copy.deepcopy(gt)
+    img = g2.images[key]
+    g = dict(img["gts"][gid], cam_t_m2c=np.asarray(img["gts"][gid]["cam_t_m2c"], float) + [shift_mm, 0, 0])
+    img["gts"].append(g)
+    img["infos"].append(dict(img["infos"][gid], visib_fract=visib, px_count_visib=0))
+    return g2
+
+
+def test_invalid_gt_never_takes_an_estimate(gt):
+    """The toolkit's match_poses matches estimates to valid GTs only. A duplicate GT of 5 % visibility
+    3 mm beside a fruit, and that fruit's estimate 2 mm off towards it (1 mm from the duplicate): the
+    estimate must still be credited to the valid fruit, so AR equals the AR of the split without the
+    duplicate (hwangmod used to give the estimate to the duplicate and lose the fruit at every threshold)."""
+    key = next(k for k, img in sorted(gt.images.items()) if any(t["scene_id"] == k[0] and t["im_id"] == k[1]
+                                                                  for t in gt.targets))
+    img = gt.images[key]
+    tgt_objs = {t["obj_id"]: t["inst_count"] for t in gt.targets if (t["scene_id"], t["im_id"]) == key}
+    gid = max((k for k, g in enumerate(img["gts"]) if g["obj_id"] in tgt_objs),
+              key=lambda k: img["infos"][k]["visib_fract"])
+    dup = _with_duplicate(gt, key, gid, 3.0)
+
+    def nudge(g, R, t):
+        same = g["obj_id"] == img["gts"][gid]["obj_id"] and np.array_equal(g["cam_t_m2c"], img["gts"][gid]["cam_t_m2c"])
+        return R, t + np.array([2.0, 0, 0]) * same
+
+    rows = gt_rows(gt, nudge)
+    base = evaluate_poses(rows, gt)
+    with_dup = evaluate_poses(rows, dup)
+    assert with_dup["valid_gts"] == base["valid_gts"]
+    assert with_dup["bop19"] == base["bop19"]
+    assert base["bop19"]["AR_MSSD"] == 1.0  # 2 mm < 5 % of a 60+ mm diameter
+    # the duplicate is strictly closer to the estimate: a matcher that let it compete would lose the fruit
+    g, gd = img["gts"][gid], dup.images[key]["gts"][-1]
+    m = dup.models[g["obj_id"]]
+    est_t = np.asarray(g["cam_t_m2c"], float) + [2.0, 0, 0]
+    syms = pe.symmetry_transforms(m.info)
+    e_dup = pe.mssd(g["cam_R_m2c"], est_t, gd["cam_R_m2c"], gd["cam_t_m2c"], m.pts, syms)
+    e_fruit = pe.mssd(g["cam_R_m2c"], est_t, g["cam_R_m2c"], g["cam_t_m2c"], m.pts, syms)
+    assert e_dup < e_fruit < 0.05 * m.diameter
+
+
+def test_vsd_skip_uses_projected_spheres(gt):
+    """eval_calc_errors skips VSD (= 1) only when the *projected* bounding spheres are disjoint; an
+    estimate a little more than one diameter away in 3D (MSSD's skip) but overlapping in the image is
+    rendered and scored."""
+    from hwangmod.evaluate.poses import VSD_TAUS, vsd_pair
+
+    key, img = next((k, v) for k, v in sorted(gt.images.items()) if v["gts"])
+    gid = max(range(len(img["gts"])), key=lambda k: img["infos"][k]["visib_fract"])
+    g = img["gts"][gid]
+    m = gt.models[g["obj_id"]]
+    depth = gt.depth(*key)
+    tg = np.asarray(g["cam_t_m2c"], float)
+    behind = {"R": g["cam_R_m2c"], "t": tg + m.diameter * np.array([0.75, 0, 0.75])}
+    assert np.linalg.norm(behind["t"] - tg) > m.diameter  # the 3D rule would skip it
+    assert pe.overlapping_sphere_projections(m.diameter / 2, behind["t"], tg)
+    e = vsd_pair(behind, g, depth, img["K"], m)
+    assert e == pe.vsd(behind["R"], behind["t"], g["cam_R_m2c"], tg, depth, img["K"], (m.pts, m.faces), m.diameter,
+                       15.0, VSD_TAUS)
+    assert e[-1] < 1.0  # scored, not skipped: part of the rim agrees within tau = 0.5 d
+    aside = {"R": g["cam_R_m2c"], "t": tg + m.diameter * np.array([1.2, 0, 0])}
+    assert not pe.overlapping_sphere_projections(m.diameter / 2, aside["t"], tg)
+    assert vsd_pair(aside, g, depth, img["K"], m) == [1.0] * len(VSD_TAUS)
+
+
+@pytest.mark.parametrize("x,z,overlap", [(0.0, 900.0, True), (55.0, 500.0, True), (66.0, 500.0, False),
+                                          (70.0, 700.0, True), (90.0, 800.0, False), (-60.0, 400.0, False)])
+def test_overlapping_sphere_projections_against_rasterised_discs(x, z, overlap):
+    """The toolkit's approximation against geometry: the rasterised silhouettes of two 30 mm spheres (at
+    (0, 0, 500) and (x, 0, z) mm) share pixels exactly when the function says so (cases >= 2 px from the edge)."""
+    import trimesh
+
+    from hwangmod.raster import silhouette
+
+    K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
+    s = trimesh.creation.icosphere(subdivisions=4, radius=30.0)
+    v, f = np.asarray(s.vertices), np.asarray(s.faces)
+    a = silhouette(K, 640, 480, v + [0, 0, 500.0], f)
+    b = silhouette(K, 640, 480, v + [x, 0, z], f)
+    assert bool((a & b).any()) == overlap
+    assert pe.overlapping_sphere_projections(30.0, [0, 0, 500.0], [x, 0, z]) == overlap
+
+
+def test_time_is_minus_one_when_any_row_is_unknown(gt):
+    """eval_bop19_pose.py: average time per image, or -1 as soon as one row's time is negative."""
+    from hwangmod.evaluate.poses import format_report
+
+    rows = gt_rows(gt)
+    images = {(r["scene_id"], r["im_id"]) for r in rows}
+    for r in rows:
+        r["time"] = 0.02 + 0.01 * r["im_id"]
+    rep = evaluate_poses(rows, gt, vsd=False)
+    want = np.mean([0.02 + 0.01 * im for _, im in images])
+    assert rep["times"]["mean_s"] == pytest.approx(want) and rep["times"]["images"] == len(images)
+    last = max(images)
+    for r in rows:
+        if (r["scene_id"], r["im_id"]) == last:
+            r["time"] = -1.0
+    rep = evaluate_poses(rows, gt, vsd=False)
+    assert rep["times"]["mean_s"] == -1.0 and rep["times"]["fps"] is None and not rep["times"]["available"]
+    assert "time: -1" in format_report(rep)

@@ -100,13 +100,25 @@ def load_min_visib_fract(dl: DatasetLayout, split: str) -> float:
 # ---------------------------------------------------------------- scene_tracks.json
 
 
+def track_id(gt_id: int) -> int:
+    """The track id of fruit ``gt_id`` in a sequence scene (MOT ids start at 1)."""
+    return int(gt_id) + 1
+
+
+def scene_track_ids(sl: SceneLayout) -> dict[int, int]:
+    """{gt_id: track id} from a scene's scene_tracks.json ({} for a scene without one: use
+    :func:`track_id`, since every fruit keeps its gt_id in every image of a hwangmod scene)."""
+    t = load_scene_tracks(sl)
+    return t["tracks"] if t else {}
+
+
 def save_scene_tracks(sl: SceneLayout, trajectory: str, frames, obj_ids) -> None:
     """scene_tracks.json of a sequence scene: fruit ``g`` (gt_id) keeps its gt_id in every image and has
     track id g + 1; ``frames`` are the image ids in time order; ``obj_ids[g]`` its class."""
     jsonio.save_json(sl.scene_tracks, {
         "trajectory": trajectory,
         "frames": sorted(int(k) for k in frames),
-        "tracks": {str(g): g + 1 for g in range(len(obj_ids))},
+        "tracks": {str(g): track_id(g) for g in range(len(obj_ids))},
         "obj_ids": {str(g): int(o) for g, o in enumerate(obj_ids)},
     })
 

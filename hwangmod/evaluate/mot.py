@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from hwangmod.bop.dataset import scene_track_ids, track_id
+from hwangmod.bop.layout import DatasetLayout
 from hwangmod.bop.targets import TARGET_MIN_VISIB
 from hwangmod.boxes import iou_matrix, projected_box
 from hwangmod.errors import FormatError
@@ -174,16 +176,20 @@ def hypotheses_from_mot(rows) -> dict[int, tuple[list[int], np.ndarray]]:
 
 def gt_tracks(gt) -> dict[int, dict[int, list]]:
     """{scene: {im_id: [(track_id, box [x1,y1,x2,y2], obj_id, t), ...]}} of the fruit with visib_fract
-    >= 0.1 of a :class:`~hwangmod.evaluate.data.SplitGT`; track_id = gt_id + 1, box the projected model box
+    >= 0.1 of a :class:`~hwangmod.evaluate.data.SplitGT`; track_id from the scene's scene_tracks.json
+    (:func:`hwangmod.bop.dataset.scene_track_ids`), box the projected model box
     (:func:`hwangmod.boxes.projected_box`), t = cam_t_m2c (mm)."""
     out: dict = {}
+    dl, ids = DatasetLayout(gt.root), {}
     for (sid, im), img in sorted(gt.images.items()):
+        if sid not in ids:
+            ids[sid] = scene_track_ids(dl.scene(gt.split, sid))
         rows = []
         for g_id, (g, inf) in enumerate(zip(img["gts"], img["infos"])):
             if inf["visib_fract"] >= TARGET_MIN_VISIB:
                 box = projected_box(img["K"], g["cam_R_m2c"], g["cam_t_m2c"], gt.models[g["obj_id"]].pts)
                 if box is not None:  # a visible fruit is in front of the camera: always true
-                    rows.append((g_id + 1, box, g["obj_id"], g["cam_t_m2c"]))
+                    rows.append((ids[sid].get(g_id, track_id(g_id)), box, g["obj_id"], g["cam_t_m2c"]))
         out.setdefault(sid, {})[im] = rows
     return out
 

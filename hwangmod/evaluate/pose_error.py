@@ -173,12 +173,28 @@ def add_batch(R_e, t_e, R_g, t_g, pts) -> np.ndarray:
     return np.sqrt(np.einsum("nip,nip->np", diff, diff)).mean(axis=1)
 
 
+def overlapping_sphere_projections(radius: float, t1, t2) -> bool:
+    """The toolkit's ``misc.overlapping_sphere_projections``: do the image discs of two spheres of
+    ``radius`` (mm) centred at the camera-frame points ``t1``, ``t2`` (mm) overlap? Approximated as the
+    toolkit does, in normalised image coordinates: ‖(x1/z1, y1/z1) − (x2/z2, y2/z2)‖ < r (1/z1 + 1/z2);
+    False when a centre has z = 0. Independent of K."""
+    t1, t2 = np.asarray(t1, float).ravel(), np.asarray(t2, float).ravel()
+    if t1[2] == 0 or t2[2] == 0:
+        return False
+    d = np.linalg.norm(t1[:2] / t1[2] - t2[:2] / t2[2])
+    return bool(d < radius * (1.0 / t1[2] + 1.0 / t2[2]))
+
+
 def vsd(R_e, t_e, R_g, t_g, depth_test_mm, K, mesh, diameter: float, delta: float = 15.0,
-        taus=tuple(np.arange(0.05, 0.51, 0.05)), normalized_by_diameter: bool = True) -> list[float]:
+        taus=tuple(np.arange(0.05, 0.51, 0.05)), normalized_by_diameter: bool = True,
+        render_shift: float = 0.0) -> list[float]:
     """Visible surface discrepancy (toolkit ``vsd``, cost "step", visibility mode "bop19").
 
     ``mesh`` = (vertices mm, faces); both poses are rendered by the CPU rasteriser at the image size
-    (only over the two projected boxes), distances compared where both are visible.
+    (only over the two projected boxes), distances compared where both are visible. ``render_shift``
+    (px) is added to the principal point of the two renders only (depth-to-distance keeps K, as the
+    toolkit's does): -0.5 emulates the toolkit's OpenGL renderers, which sample pixel i at u = i + 0.5
+    where hwangmod (and the dataset's depth) sample at u = i (docs/format.md, "Pixel centres").
     """
     from hwangmod.bop.gt_info import depth_to_distance, visib_mask_depth_test
     from hwangmod.raster import rasterize
@@ -194,8 +210,10 @@ def vsd(R_e, t_e, R_g, t_g, depth_test_mm, K, mesh, diameter: float, delta: floa
     Kc[0, 2] -= x0
     Kc[1, 2] -= y0
     w, h = x1 - x0 + 1, y1 - y0 + 1
-    d_est, _ = rasterize(Kc, w, h, [(transform(R_e, t_e, v), f)])
-    d_gt, _ = rasterize(Kc, w, h, [(transform(R_g, t_g, v), f)])
+    Kr = Kc.copy()
+    Kr[:2, 2] += render_shift
+    d_est, _ = rasterize(Kr, w, h, [(transform(R_e, t_e, v), f)])
+    d_gt, _ = rasterize(Kr, w, h, [(transform(R_g, t_g, v), f)])
     dt = np.asarray(depth_test_mm, float)[y0:y1 + 1, x0:x1 + 1]
     dist_test, dist_gt, dist_est = (depth_to_distance(x, Kc) for x in (dt, d_gt, d_est))
     visib_gt = visib_mask_depth_test(dt, d_gt, Kc, delta)

@@ -1,11 +1,16 @@
 """``hwangmod eval poses``: per-instance errors, the paper's accuracy table and BOP19 average recall.
 
-BOP19 (toolkit ``eval_bop19_pose.py``): for each target (image, object, inst_count) the inst_count
-highest-scoring estimates; errors against every GT of that object in the image (MSSD = inf and VSD = 1
-when the poses' bounding spheres do not overlap); per threshold, greedy matching in decreasing score, each
-estimate to the unmatched GT with the lowest error below the threshold (strict <); valid GTs are the
-inst_count most visible ones; recall = matched valid GTs / valid GTs. AR_VSD averages 10 taus x 10
-thresholds, AR_MSSD and AR_MSPD 10 thresholds each; AR = their mean.
+BOP19, rule for rule as the toolkit's ``eval_bop19_pose.py`` (``eval_calc_errors`` + ``eval_calc_scores``
+with ``visib_gt_min = -1``): for each target (image, object, inst_count) the inst_count highest-scoring
+estimates (ties in file order); errors against every GT of that object in the image; skips as
+``eval_calc_errors``: MSSD = inf when the 3D bounding spheres do not overlap (centre distance >= diameter),
+VSD = 1 when their *projections* do not overlap (:func:`~hwangmod.evaluate.pose_error.overlapping_sphere_projections`),
+MSPD never skipped. Valid GTs are the inst_count most visible GTs of the object (``scene_gt_valid``);
+per threshold, ``pose_matching.match_poses``: greedy in decreasing score, each estimate to the unmatched
+*valid* GT with the lowest error below the threshold (strict <) -- an invalid GT never takes an estimate;
+recall = matched valid GTs / valid GTs. AR_VSD averages 10 taus x 10 thresholds, AR_MSSD and AR_MSPD 10
+thresholds each; AR = their mean. Time: the mean over images of the per-image time, or -1 when any row's
+time is negative (``inout.check_consistent_timings``), as the toolkit reports it.
 
 Paper accuracies (ADD, ADD-S, ADD(-S) at 10 % of the diameter; 5 cm / 5 deg; 2D projection 5 px): each
 valid GT of a target is paired with at most one of the target's estimates (Hungarian on centre distance);
@@ -36,16 +41,18 @@ def _valid_gts(img, obj, inst_count):
 
 
 def _match_count(errors, valid, threshold) -> int:
-    """Greedy matching (estimates already in decreasing score): matched valid GTs."""
+    """The toolkit's ``match_poses`` (estimates already in decreasing score): each estimate takes the
+    unmatched valid GT of lowest error < threshold; GTs outside ``valid`` are never candidates.
+    Returns the number of matched (valid) GTs."""
     used, n = set(), 0
     for row in errors:
-        best, best_e = None, np.inf
+        best, best_e = None, threshold
         for gid, e in row.items():
-            if gid not in used and e < threshold and e < best_e:
+            if gid in valid and gid not in used and e < best_e:
                 best, best_e = gid, e
         if best is not None:
             used.add(best)
-            n += best in valid
+            n += 1
     return n
 
 
@@ -81,8 +88,7 @@ def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
                            if overlap else np.inf)
                 rp[gid] = pe.mspd(est["R"], est["t"], g["cam_R_m2c"], g["cam_t_m2c"], K, m.pts, syms[obj], sps[obj]) * scale_px
                 if depth is not None:
-                    rv[gid] = (pe.vsd(est["R"], est["t"], g["cam_R_m2c"], g["cam_t_m2c"], depth, K, (m.pts, m.faces),
-                                      m.diameter, VSD_DELTA, VSD_TAUS) if overlap else [1.0] * len(VSD_TAUS))
+                    rv[gid] = vsd_pair(est, g, depth, K, m)
             e_mssd.append({g: v / m.diameter for g, v in rm.items()})
             e_mspd.append(rp)
             e_vsd.append(rv)
@@ -155,13 +161,26 @@ def accuracy_table(per_instance: list[dict]) -> dict:
     return table
 
 
+def vsd_pair(est, g, depth, K, m, render_shift: float = 0.0) -> list[float]:
+    """VSD of one estimate against one GT at every tau, with the toolkit's skip: 1 at every tau when the
+    projected bounding spheres (radius = diameter / 2) do not overlap. ``render_shift`` (px): see
+    :func:`hwangmod.evaluate.pose_error.vsd` (0 = hwangmod's pixel centres, -0.5 = the toolkit's renderer)."""
+    if not pe.overlapping_sphere_projections(0.5 * m.diameter, est["t"], g["cam_t_m2c"]):
+        return [1.0] * len(VSD_TAUS)
+    return pe.vsd(est["R"], est["t"], g["cam_R_m2c"], g["cam_t_m2c"], depth, K, (m.pts, m.faces), m.diameter,
+                  VSD_DELTA, VSD_TAUS, render_shift=render_shift)
+
+
 def _times(results) -> dict:
-    t = {}
+    """The toolkit's average time per image: one time per image (the first row's), their mean in s, or
+    -1 when any row has a negative time (unknown), as ``eval_bop19_pose.py`` reports it."""
+    t, available = {}, True
     for r in results:
         t.setdefault((r["scene_id"], r["im_id"]), r["time"])
-    ts = np.array([v for v in t.values() if v >= 0])
-    return {"images": len(t), "mean_s": float(ts.mean()) if ts.size else None,
-            "fps": float(1.0 / ts.mean()) if ts.size and ts.mean() > 0 else None}
+        available &= r["time"] >= 0
+    mean = float(np.mean(list(t.values()))) if t and available else -1.0
+    return {"images": len(t), "available": bool(t) and available, "mean_s": mean,
+            "fps": float(1.0 / mean) if mean > 0 else None}
 
 
 def format_report(rep: dict) -> str:
@@ -174,6 +193,8 @@ def format_report(rep: dict) -> str:
     t = rep["times"]
     if t["fps"]:
         lines.append(f"time: {t['mean_s'] * 1000:.1f} ms per image ({t['fps']:.1f} FPS) over {t['images']} images")
+    elif not t["available"]:
+        lines.append(f"time: -1 (a negative time in the results marks it unknown, as the toolkit) over {t['images']} images")
     return "\n".join(lines)
 
 
