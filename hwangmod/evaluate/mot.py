@@ -176,7 +176,7 @@ def hypotheses_from_mot(rows) -> dict[int, tuple[list[int], np.ndarray]]:
 
 def gt_tracks(gt) -> dict[int, dict[int, list]]:
     """{scene: {im_id: [(track_id, box [x1,y1,x2,y2], obj_id, t), ...]}} of the fruit with visib_fract
-    >= 0.1 of a :class:`~hwangmod.evaluate.data.SplitGT`; track_id from the scene's scene_tracks.json
+    >= 0.1 of a :class:`~hwangmod.evaluate.data.SplitGT`; track_id from the scene's tracks file
     (:func:`hwangmod.bop.dataset.scene_track_ids`), box the projected model box
     (:func:`hwangmod.boxes.projected_box`), t = cam_t_m2c (mm)."""
     out: dict = {}

@@ -11,10 +11,11 @@ Modules, in check order:
 * :mod:`~hwangmod.validate.context` — the per-run / per-scene / per-image / per-instance context objects;
 * :mod:`~hwangmod.validate.models` — models/ and models_eval/ against models_info;
 * :mod:`~hwangmod.validate.scene_json` — JSON ids, camera and pose geometry, static world;
-* :mod:`~hwangmod.validate.files` — every implied file exists, no stray files;
+* :mod:`~hwangmod.validate.files` — every implied file exists, no stray files, image files complete;
 * :mod:`~hwangmod.validate.pixels` — image sizes and types, masks, gt_info, projection, depth;
 * :mod:`~hwangmod.validate.coco` — scene_gt_coco against mask_visib;
-* :mod:`~hwangmod.validate.split` — valid poses, the split summary, test targets;
+* :mod:`~hwangmod.validate.split` — valid poses, the split summary, test targets (rebuilt independently
+  of the writer), root and split folder contents;
 * :mod:`~hwangmod.validate.runner` — :func:`validate_dataset` and the worker pool;
 * :mod:`~hwangmod.validate.cli` — ``add_parser(sub)`` / ``run(args)``.
 

@@ -10,6 +10,8 @@ import json
 import os
 import sys
 
+from hwangmod.validate.report import DECODE_SAMPLE
+
 
 def add_parser(sub) -> None:
     """Register the ``validate`` subcommand on an argparse subparsers object."""
@@ -20,6 +22,9 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="processes (default: all CPUs)")
     p.add_argument("--sample", type=int, help="check K random images per scene")
     p.add_argument("--depth-tol", type=float, default=2.0, help="mm tolerance of the depth check")
+    p.add_argument("--deep", action="store_true", help="fully decode and verify every image file")
+    p.add_argument("--decode-sample", type=int, default=DECODE_SAMPLE, metavar="N",
+                   help=f"fully decode the files of N images per split, spread over the scenes (default {DECODE_SAMPLE})")
     p.set_defaults(func=run)
 
 
@@ -28,7 +33,8 @@ def run(args) -> int:
     from hwangmod.validate import validate_dataset
 
     report = validate_dataset(args.dataset, args.split, workers=args.workers, sample=args.sample,
-                              depth_tol=args.depth_tol, progress=not args.json and sys.stderr.isatty())
+                              depth_tol=args.depth_tol, progress=not args.json and sys.stderr.isatty(),
+                              deep=args.deep, decode_sample=args.decode_sample)
     if args.json:
         print(json.dumps(report.to_json(), indent=1))
     else:

@@ -1,9 +1,29 @@
-"""Scene layout check: every file scene_gt implies exists (rgb, depth, mask and mask_visib per instance)
-and no stray look-alike files lie beside them."""
+"""Scene file checks: every file scene_gt implies exists (rgb, depth, mask and mask_visib per instance),
+no stray files lie beside them, and the image files are complete.
+
+Integrity of an image file, independent of any decoder's leniency (OpenCV decodes a truncated JPEG
+into a partly grey image without a word):
+
+* **PNG** — signature, every chunk's length and CRC-32, IHDR first, IEND last, and the IDAT zlib stream
+  complete (its Adler-32 checked by zlib) with exactly the number of bytes IHDR implies
+  (``height x (1 + ceil(width x channels x bit depth / 8))``, Adam7 passes summed), each row's filter
+  byte in 0..4;
+* **JPEG** — SOI at the start, EOI (``FF D9``) at the end (trailing zero padding allowed), and a full
+  decode by Pillow, which raises on truncated or corrupt entropy-coded data.
+
+:func:`tail_problem` is the cheap part (the last bytes of the file: IEND / EOI), run on every rgb image;
+:func:`image_problem` is the full check, run on the ``--decode-sample`` images (and all with ``--deep``).
+"""
 
 from __future__ import annotations
 
+import io
 import os
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
 
 from hwangmod.bop import layout
 from hwangmod.validate.context import SceneContext
@@ -11,11 +31,144 @@ from hwangmod.validate.context import SceneContext
 RGB, DEPTH, MASK, MASK_VISIB = layout.RGB_DIR, layout.DEPTH_DIR, layout.MASK_DIR, layout.MASK_VISIB_DIR
 CHECKED = (RGB, DEPTH, MASK, MASK_VISIB)
 PATTERN = {RGB: layout.IMAGE_RE, DEPTH: layout.IMAGE_RE, MASK: layout.MASK_RE, MASK_VISIB: layout.MASK_RE}
+SCENE_ENTRIES = frozenset(layout.SCENE_FILES + layout.IMAGE_DIRS)
+
+PNG_SIG = b"\x89PNG\r\n\x1a\n"
+PNG_IEND = b"\x00\x00\x00\x00IEND\xaeB`\x82"  # the 12-byte IEND chunk (length 0, CRC of "IEND")
+JPEG_SOI, JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
+PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # colour type -> samples per pixel
+ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
+TAIL_BYTES = 64  # how much of a file's end the cheap check reads
+
+
+def _png_rows(w: int, h: int, bits: int, interlace: int) -> list[tuple[int, int]]:
+    """(rows, bytes per row without the filter byte) of each pass of a PNG image."""
+    if not interlace:
+        return [(h, (w * bits + 7) // 8)]
+    out = []
+    for x0, y0, dx, dy in ADAM7:
+        pw, ph = (w - x0 + dx - 1) // dx, (h - y0 + dy - 1) // dy
+        if pw > 0 and ph > 0:
+            out.append((ph, (pw * bits + 7) // 8))
+    return out
+
+
+def png_problem(data: bytes) -> str | None:
+    """None when ``data`` is a complete, uncorrupted PNG; else what is wrong with it."""
+    if data[:8] != PNG_SIG:
+        return "not a PNG (bad signature)"
+    pos, idat, ihdr, n = 8, [], None, len(data)
+    while True:
+        if pos + 8 > n:
+            return f"truncated: no IEND chunk (file ends at byte {n})"
+        length, tag = struct.unpack(">I4s", data[pos : pos + 8])
+        end = pos + 12 + length
+        if end > n:
+            return f"truncated: chunk {tag.decode('latin-1')!r} at byte {pos} needs {end} bytes, file has {n}"
+        body = data[pos + 8 : end - 4]
+        if zlib.crc32(tag + body) & 0xFFFFFFFF != struct.unpack(">I", data[end - 4 : end])[0]:
+            return f"CRC error in chunk {tag.decode('latin-1')!r} at byte {pos}"
+        if ihdr is None and tag != b"IHDR":
+            return "first chunk is not IHDR"
+        if tag == b"IHDR":
+            ihdr = struct.unpack(">IIBBBBB", body[:13])
+        elif tag == b"IDAT":
+            idat.append(body)
+        elif tag == b"IEND":
+            break
+        pos = end
+    w, h, bit_depth, colour, _, _, interlace = ihdr
+    if colour not in PNG_CHANNELS or w == 0 or h == 0:
+        return f"invalid IHDR (size {w}x{h}, colour type {colour})"
+    passes = _png_rows(w, h, bit_depth * PNG_CHANNELS[colour], interlace)
+    want = sum(r * (1 + b) for r, b in passes)
+    d = zlib.decompressobj()
+    try:
+        raw = d.decompress(b"".join(idat), want + 1)
+    except zlib.error as exc:
+        return f"corrupt image data ({exc})"
+    if not d.eof or len(raw) != want:
+        return f"image data incomplete: {len(raw)} of {want} bytes (truncated or corrupt)"
+    if not interlace and np.frombuffer(raw, np.uint8)[:: passes[0][1] + 1].max() > 4:
+        return "corrupt image data (invalid row filter)"
+    return None
+
+
+def jpeg_problem(data: bytes) -> str | None:
+    """None when ``data`` is a complete JPEG that Pillow decodes without error; else what is wrong."""
+    if data[:2] != JPEG_SOI:
+        return "not a JPEG (no SOI marker)"
+    if data.rstrip(b"\x00")[-2:] != JPEG_EOI:
+        return "truncated: no JPEG end-of-image marker"
+    from PIL import Image
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            im.load()
+    except Exception as exc:  # Pillow raises OSError / SyntaxError / ValueError on bad data
+        return f"corrupt JPEG data ({exc})"
+    return None
+
+
+def image_problem(path: Path) -> str | None:
+    """The full integrity check of a PNG or JPEG file (by its content, not its name)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        return f"cannot read: {exc.strerror}"
+    if data[:2] == JPEG_SOI:
+        return jpeg_problem(data)
+    return png_problem(data)
+
+
+def tail_problem(path: Path) -> str | None:
+    """The cheap check: a PNG must end with its IEND chunk, a JPEG with EOI (after optional zero padding)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(8)
+            size = fh.seek(0, os.SEEK_END)
+            fh.seek(max(0, size - TAIL_BYTES))
+            tail = fh.read()
+    except OSError as exc:
+        return f"cannot read: {exc.strerror}"
+    if head[:8] == PNG_SIG:
+        return None if tail.endswith(PNG_IEND) else "truncated: the PNG does not end with its IEND chunk"
+    if head[:2] == JPEG_SOI:
+        return None if tail.rstrip(b"\x00").endswith(JPEG_EOI) else "truncated: no JPEG end-of-image marker"
+    return None  # not PNG/JPEG: the header check reports it
+
+
+def check_rgb_tail(sc: SceneContext, im_id: int) -> None:
+    """The rgb file of one image ends as a complete PNG / JPEG (depth and masks are decoded by the pixel
+    checks, and OpenCV rejects every truncated PNG)."""
+    p = sc.sl.find_rgb(im_id)
+    problem = tail_problem(p)
+    if problem:
+        sc.sink.error(p, problem)
+
+
+def check_decode(sc: SceneContext, im_id: int) -> None:
+    """Full integrity check of every image file of one image: rgb, depth, mask and mask_visib per gt."""
+    sl = sc.sl
+    paths = [sl.find_rgb(im_id), sl.depth(im_id)]
+    for gt_id in range(len(sc.gt[im_id])):
+        paths += [sl.mask(im_id, gt_id), sl.mask_visib(im_id, gt_id)]
+    for p in paths:
+        problem = image_problem(p)
+        if problem:
+            sc.sink.error(p, f"{problem} (full decode)")
 
 
 def check_files(sc: SceneContext) -> set[int]:
-    """Existence of every implied file and no stray look-alikes; returns image ids whose files are complete."""
+    """Existence of every implied file and no stray look-alikes; returns image ids whose files are complete.
+
+    A look-alike (a name the toolkit's path templates could produce) that scene_gt does not reference is
+    an error; any other non-hidden file in an image folder, or an unknown entry in the scene folder, is
+    a warning (the toolkit never looks at it)."""
     sl, sink, gt_name = sc.sl, sc.sink, sc.sl.scene_gt.name
+    for n in sorted(os.listdir(sl.dir)):
+        if not n.startswith(".") and n not in SCENE_ENTRIES:
+            sink.warning(sl.dir / n, "unknown entry in a scene folder (ignored by the toolkit)")
     listing = {}
     for kind in CHECKED:
         d = sl.image_dir(kind)
@@ -46,4 +199,6 @@ def check_files(sc: SceneContext) -> set[int]:
         for n in sorted((names or set()) - expected[kind]):
             if PATTERN[kind].match(n):
                 sink.error(sl.image_dir(kind) / n, f"stray file: not referenced by {gt_name}")
+            elif not n.startswith("."):
+                sink.warning(sl.image_dir(kind) / n, "stray file (not an image name the toolkit reads)")
     return complete

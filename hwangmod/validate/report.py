@@ -13,6 +13,7 @@ from pathlib import Path
 from hwangmod.errors import FormatError
 
 ERROR, WARNING = "error", "warning"
+DECODE_SAMPLE = 32  # images per split whose files are fully decoded by default (here: light for the CLI)
 
 
 @dataclass(frozen=True, order=True)
@@ -35,6 +36,7 @@ class Report:
     scenes: int = 0
     images: int = 0
     images_checked: int = 0
+    images_decoded: int = 0  # images whose files were fully decoded (--decode-sample / --deep)
     instances_checked: int = 0
     seconds: float = 0.0
 
@@ -49,8 +51,8 @@ class Report:
     def summary_line(self) -> str:
         rate = self.images_checked / self.seconds if self.seconds > 0 else 0.0
         return (f"{self.errors} errors, {self.warnings} warnings in {self.scenes} scenes, {self.images} images "
-                f"({self.images_checked} checked in {self.seconds:.1f} s, {rate:.0f} images/s) of "
-                f"{', '.join(self.splits)}")
+                f"({self.images_checked} checked, {self.images_decoded} fully decoded, in {self.seconds:.1f} s, "
+                f"{rate:.0f} images/s) of {', '.join(self.splits)}")
 
     def to_json(self) -> dict:
         d = {k: v for k, v in asdict(self).items() if k != "findings"}

@@ -1,8 +1,12 @@
 """The validate entry point: :func:`validate_dataset` runs the dataset-level checks, then
 :func:`check_scene` on every scene (in ``workers`` forked processes), then the split-level checks.
 
-Scenes are checked independently; only JSON-derived numbers (obj_id, visib_fract per instance) are kept
-across scenes, so memory does not grow with the dataset.
+Scenes are checked independently; only JSON-derived numbers (obj_id, visib_fract per instance, the
+distinct cam_K) are kept across scenes, so memory does not grow with the dataset.
+
+Image integrity: every checked image's rgb file must end as a complete PNG / JPEG (cheap); the files of
+``decode_sample`` images per split (spread over the scenes, seeded, so repeatable) are fully decoded and
+verified (:mod:`hwangmod.validate.files`); ``deep`` decodes every image.
 """
 
 from __future__ import annotations
@@ -18,17 +22,38 @@ from hwangmod.errors import FormatError, HwangmodError
 from hwangmod.validate import coco, files, pixels, scene_json, split
 from hwangmod.validate.context import RunContext, SceneContext, SceneResult
 from hwangmod.validate.models import check_models
-from hwangmod.validate.report import Report, Sink
+from hwangmod.validate.report import DECODE_SAMPLE, WARNING, Report, Sink
+
+ALL = -1  # decode plan value: every image of the scene
 
 
-def check_scene(sl: layout.SceneLayout, ctx: RunContext) -> SceneResult:
-    """Every check of one scene folder; findings come back in the result (nothing is raised)."""
+def decode_plan(scene_ids: list[int], n: int, seed: int = 0) -> dict[int, int]:
+    """{scene_id: images to fully decode}: ``n`` images spread over the scenes as evenly as possible
+    (``n // scenes`` each, the remainder to scenes drawn with ``random.Random(seed)``); ``n < 0``: all."""
+    if n < 0:
+        return {s: ALL for s in scene_ids}
+    if not scene_ids or n == 0:
+        return {}
+    base, extra = divmod(n, len(scene_ids))
+    lucky = set(random.Random(seed).sample(scene_ids, extra))
+    return {s: base + (s in lucky) for s in scene_ids if base + (s in lucky) > 0}
+
+
+def check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int = 0) -> SceneResult:
+    """Every check of one scene folder (``decode`` images fully decoded, :data:`ALL` for every one);
+    findings come back in the result (nothing is raised)."""
+    return _check_scene(sl, ctx, decode)[0]
+
+
+def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[SceneResult, dict, int]:
+    """:func:`check_scene`, the scene's {cam_K tuple: images} for the split-level camera check and the
+    number of images fully decoded."""
     sink = Sink(ctx.root)
     try:
         data = load_scene(sl, check_rotation=False)
     except FormatError as exc:
         sink.format_error(exc)
-        return SceneResult(sink.items, 0, 0, 0, {}, False)
+        return SceneResult(sink.items, 0, 0, 0, {}, False), {}, 0
     sc = SceneContext(ctx, sl, data, sink)
     sc.im_ids = scene_json.check_json_ids(sc)
     scene_json.check_geometry(sc)
@@ -38,8 +63,14 @@ def check_scene(sl: layout.SceneLayout, ctx: RunContext) -> SceneResult:
     if ctx.sample is not None and len(check_ids) > ctx.sample:
         check_ids = sorted(random.Random(sl.scene_id).sample(check_ids, ctx.sample))
     coco_anns = coco.coco_by_image(sc, coco_doc) if coco_doc is not None else None
+    decode_ids = sorted(complete)
+    if decode != ALL and len(decode_ids) > decode:
+        decode_ids = random.Random(sl.scene_id + 1).sample(decode_ids, decode)
+    for im_id in sorted(decode_ids):
+        files.check_decode(sc, im_id)
     n_inst = 0
     for im_id in check_ids:
+        files.check_rgb_tail(sc, im_id)
         n, visible = pixels.check_image(sc, im_id)
         n_inst += n
         if coco_anns is not None and visible is not None:
@@ -48,7 +79,8 @@ def check_scene(sl: layout.SceneLayout, ctx: RunContext) -> SceneResult:
         coco.check_coco_images(sc, coco_doc)
     split.check_valid_poses(sc)
     visib = {i: [(g["obj_id"], gi["visib_fract"]) for g, gi in zip(sc.gt[i], sc.info[i])] for i in sc.im_ids}
-    return SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, True)
+    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, True)
+    return res, scene_json.camera_matrices(sc), len(decode_ids)
 
 
 _CTX: RunContext | None = None  # the worker's context (set once per process)
@@ -60,8 +92,8 @@ def _init_worker(ctx: RunContext) -> None:
 
 
 def _scene_task(args):
-    split_name, sid = args
-    return split_name, sid, check_scene(layout.DatasetLayout(_CTX.root).scene(split_name, sid), _CTX)
+    split_name, sid, decode = args
+    return split_name, sid, _check_scene(layout.DatasetLayout(_CTX.root).scene(split_name, sid), _CTX, decode)
 
 
 def _map(tasks, ctx: RunContext, workers: int, progress: bool):
@@ -85,16 +117,29 @@ def _map(tasks, ctx: RunContext, workers: int, progress: bool):
     bar and bar.close()
 
 
+def _merge_camera_warning(findings: list, split_name: str, camera, cams: dict, sink: Sink) -> list:
+    """When the whole split used one cam_K that camera.json disagrees with: one warning on camera.json
+    stating both, instead of the same per-image warning on every image of the split."""
+    msg = scene_json.camera_json_disagrees(camera, cams)
+    if msg is None:
+        return findings
+    sink.warning(layout.DatasetLayout(sink.root).camera, f"split {split_name}: {msg}")
+    return [f for f in findings if not (f.severity == WARNING and f.message.endswith(scene_json.CAM_K_DIFFERS))]
+
+
 def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = None, depth_tol: float = 2.0,
-                     progress: bool = False) -> Report:
-    """Check a BOP dataset (``splits`` default: all; ``sample`` images per scene; ``depth_tol`` in mm);
-    raises HwangmodError only when it cannot run (no such folder, no such split, a bad option)."""
+                     progress: bool = False, deep: bool = False, decode_sample: int = DECODE_SAMPLE) -> Report:
+    """Check a BOP dataset (``splits`` default: all; ``sample`` images per scene; ``depth_tol`` in mm;
+    ``decode_sample`` images per split fully decoded, every image with ``deep``); raises HwangmodError
+    only when it cannot run (no such folder, no such split, a bad option)."""
     root = Path(root)
     t0 = time.perf_counter()
     dl = layout.DatasetLayout(root)
     splits = dl.select_splits(splits)
     if sample is not None and sample < 1:
         raise HwangmodError("--sample must be at least 1")
+    if decode_sample < 0:
+        raise HwangmodError("--decode-sample must be at least 0")
     sink = Sink(root)
     camera = None
     try:
@@ -102,18 +147,25 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
     except FormatError as exc:
         sink.format_error(exc)
     infos, models = check_models(root, sink)
+    split.check_root_files(root, sink)
     report = Report(str(root), list(splits))
     for split_name in splits:
         ctx = RunContext(root, camera, sorted(infos), models, sample, depth_tol, load_min_visib_fract(dl, split_name))
-        visib = {}
-        for _, sid, res in _map([(split_name, sid) for sid in dl.scene_ids(split_name)], ctx, workers, progress):
-            sink.items.extend(res.findings)
+        visib, cams, found = {}, {}, []
+        sids = dl.scene_ids(split_name)
+        plan = decode_plan(sids, -1 if deep else decode_sample)
+        for _, sid, (res, k, n_dec) in _map([(split_name, s, plan.get(s, 0)) for s in sids], ctx, workers, progress):
+            found.extend(res.findings)
+            for key, n in k.items():
+                cams[key] = cams.get(key, 0) + n
             report.scenes += 1
             report.images += res.images
             report.images_checked += res.images_checked
+            report.images_decoded += n_dec
             report.instances_checked += res.instances_checked
             if res.ok:
                 visib[sid] = res.visib
+        sink.items.extend(_merge_camera_warning(found, split_name, camera, cams, sink))
         split.check_split_level(root, split_name, visib, ctx, sink)
         if split_name.startswith("test"):
             split.check_targets(root, split_name, visib, sink)

@@ -13,6 +13,7 @@ from hwangmod.validate.report import short
 
 STATIC_MM, STATIC_DEG = 1.0, 0.5  # tolerance of the static-world check across a scene's views
 MIN_DISTANCE_MM = 10.0  # a visible object closer than this suggests metres written as mm
+CAM_K_DIFFERS = f"cam_K differs from {layout.CAMERA_JSON}"  # per-image warning (runner merges it per split)
 
 
 def check_json_ids(sc: SceneContext) -> list[int]:
@@ -50,7 +51,7 @@ def _check_camera(sc: SceneContext, im_id: int) -> None:
         if not (0 <= K[0, 2] <= W and 0 <= K[1, 2] <= H):
             sink.error(f, f"{where}: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) outside the {W}x{H} image")
         if not np.allclose(K, cam["K"], rtol=1e-6, atol=1e-6):
-            sink.warning(f, f"{where}: cam_K differs from {layout.CAMERA_JSON}")
+            sink.warning(f, f"{where}: {CAM_K_DIFFERS}")
     if c["depth_scale"] <= 0:
         sink.error(f, f"{where}: depth_scale must be positive, got {c['depth_scale']}")
 
@@ -100,6 +101,32 @@ def _check_static_world(sc: SceneContext) -> None:
                 sink.error(f, f"image {im_id}: gt {gt_id} moves {dt:.1f} mm / {da:.1f}° in the world "
                            f"relative to image {ref[0]} (cam_R_w2c/cam_t_w2c inconsistent with cam_R_m2c/cam_t_m2c)")
                 break
+
+
+def camera_matrices(sc: SceneContext) -> dict[tuple, int]:
+    """{cam_K as a 9-tuple of floats (px): number of images of the scene using it}, over ``sc.im_ids``."""
+    out: dict[tuple, int] = {}
+    for im_id in sc.im_ids:
+        k = tuple(float(x) for x in np.asarray(sc.cams[im_id]["cam_K"]).ravel())
+        out[k] = out.get(k, 0) + 1
+    return out
+
+
+def _fmt_k(K) -> str:
+    K = np.asarray(K, float).reshape(3, 3)
+    return f"fx {K[0, 0]:g}, fy {K[1, 1]:g}, cx {K[0, 2]:g}, cy {K[1, 2]:g}"
+
+
+def camera_json_disagrees(camera: dict | None, cams: dict[tuple, int]) -> str | None:
+    """The split-level camera check: when every image of a split has one cam_K and camera.json's K is not
+    it (same tolerance as the per-image warning), a message stating both; else None."""
+    if camera is None or len(cams) != 1:
+        return None
+    (k, n), = cams.items()
+    if np.allclose(np.reshape(k, (3, 3)), camera["K"], rtol=1e-6, atol=1e-6):
+        return None
+    return (f"{layout.CAMERA_JSON} has {_fmt_k(camera['K'])} but all {n} images of the split use one cam_K with "
+            f"{_fmt_k(k)} ({layout.CAMERA_JSON} stale or from another camera?)")
 
 
 def check_geometry(sc: SceneContext) -> None:
