@@ -16,10 +16,11 @@ import time
 import pytest
 
 from conftest import write_job
+from hwangmod.bop import layout
 from hwangmod.cli import main
 from hwangmod.farm.executors import JobArgs, run_dask, run_local
 from hwangmod.farm.merge import merge
-from hwangmod.farm.runner import render_job
+from hwangmod.farm.runner import marker_path, read_marker, render_job
 from hwangmod.farm.shards import shard_from_env, shard_scenes
 from hwangmod.farm.status import job_status
 from hwangmod.validate import validate_dataset
@@ -71,21 +72,26 @@ def test_kill_minus_9_then_resume_is_byte_identical(reference, tmp_path):
     for _attempt in range(6):
         p = subprocess.Popen([sys.executable, "-m", "hwangmod", "render", str(job), "--no-progress"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        # wait until this run is inside a scene (its temporary folder exists), then kill at a random moment
+        # wait until THIS run is inside a scene (its own progress marker names a scene and a stage other
+        # than "done"; a temporary folder left by an earlier kill says nothing), then kill at a random moment
+        marker = marker_path(out, "train_pbr", p.pid)
         t0 = time.time()
         while p.poll() is None and time.time() - t0 < 60:
-            split = out / "train_pbr"
-            if split.is_dir() and any(d.name.startswith(".tmp-") for d in split.iterdir()):
+            rec = read_marker(marker)
+            if rec is not None and rec["stage"] != "done":
                 break
-            time.sleep(0.005)
-        time.sleep(rng.uniform(0.0, 0.3))
+            time.sleep(0.002)
+        time.sleep(rng.uniform(0.0, 0.1))
         if p.poll() is None:
             p.send_signal(signal.SIGKILL)
-            moments.append(len([d for d in (out / "train_pbr").iterdir() if not d.name.startswith(".")]))
         p.wait()
+        died = read_marker(marker)  # where the killed run was: a kill between scenes does not count
+        if p.returncode == -signal.SIGKILL and died is not None and died["stage"] != "done":
+            assert not (out / "train_pbr" / layout.scene_name(died["scene"])).is_dir() or died["stage"] == "write", died
+            moments.append((died["scene"], died["stage"]))
         if len(moments) >= 3:
             break
-    assert len(moments) >= 3, "the runs finished before they could be killed"
+    assert len(moments) >= 3, f"fewer than 3 kills landed inside a scene: {moments}"
     assert main(["render", str(job), "--no-progress"]) == 0
     assert not any(d.name.startswith(".tmp-") for d in (out / "train_pbr").iterdir())
     assert _files(out) == ref

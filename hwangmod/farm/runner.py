@@ -11,6 +11,11 @@ folder exists. A run skips complete scenes and removes stale temporary folders o
 killed run (kill -9 at any moment) resumes where it stopped, and shards of one job can share an output
 folder. Book-keeping for ``hwangmod jobs status`` lives in ``<out>/.hwangmod/<split>/`` (timings of done
 scenes, the error line of failed ones), never inside scene folders, so it cannot break determinism.
+
+Progress marker: while a run is inside a scene, ``<out>/.hwangmod/<split>/running/<host>-<pid>.json``
+says which scene and stage (``sample``, ``build``, ``render`` with its view, ``write``, then ``done``) it is
+in, rewritten atomically before each stage. A killed run leaves it behind as the record of where it died
+(the next run on that host removes markers of dead processes); a run that ends normally removes its own.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from hwangmod.geometry import model_to_camera
 
 TMP_PREFIX = ".tmp-"
 STATE_DIR = ".hwangmod"
+RUNNING_DIR = "running"
 
 
 @dataclass
@@ -67,6 +73,54 @@ class RenderSummary:
 
 def state_dir(root, split: str) -> Path:
     return Path(root) / STATE_DIR / split
+
+
+def marker_path(root, split: str, pid: int | None = None, host: str | None = None) -> Path:
+    """The progress marker of process ``pid`` (default: this one) on ``host`` (default: this machine)."""
+    host = socket.gethostname() if host is None else host
+    return state_dir(root, split) / RUNNING_DIR / f"{host}-{os.getpid() if pid is None else pid}.json"
+
+
+def read_marker(path) -> dict | None:
+    """{"scene", "stage", "view", "host", "pid", "time"} of a progress marker, None if absent or unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+class ProgressMarker:
+    """Writes this process's progress marker (see the module docstring); ``close()`` removes it."""
+
+    def __init__(self, root, split: str):
+        self.path = marker_path(root, split)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def set(self, scene: int, stage: str, view: int | None = None) -> None:
+        rec = {"scene": scene, "stage": stage, "view": view, "host": socket.gethostname(), "pid": os.getpid(),
+               "time": time.time()}
+        write_text_atomic(self.path, json.dumps(rec))
+
+    def close(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def clean_stale_markers(root, split: str) -> int:
+    """Remove progress markers that processes of this host, now dead, left behind."""
+    d = state_dir(root, split) / RUNNING_DIR
+    host, n = socket.gethostname(), 0
+    for p in d.glob("*.json") if d.is_dir() else []:
+        rec = read_marker(p)
+        if rec is None or rec.get("host") != host or rec.get("pid") == os.getpid():
+            continue
+        try:
+            os.kill(int(rec["pid"]), 0)
+        except ProcessLookupError:
+            p.unlink(missing_ok=True)
+            n += 1
+        except (OSError, ValueError, TypeError):
+            continue  # alive under another user, or not a pid: leave it
+    return n
 
 
 def clean_stale_tmp(split_dir: Path, scenes=None) -> int:
@@ -126,6 +180,7 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
     split_dir.mkdir(parents=True, exist_ok=True)
     indices = shard_scenes(j["scenes"], shard) if scene_indices is None else list(scene_indices)
     clean_stale_tmp(split_dir, indices)
+    clean_stale_markers(root, split)
     done = complete_scenes(spec)
     todo = [k for k in indices if k not in done]
     if max_scenes is not None:
@@ -136,20 +191,25 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
         if renderer is None:
             renderer = make_renderer(spec.render)
         bar = _progress(len(todo) * j["views"], progress)
-        for k in todo:
-            t0 = time.time()
-            try:
-                _render_scene(k, spec, assets, renderer, split_dir, summ, sample_scene)
-            except (KeyboardInterrupt, HwangmodError):
-                raise
-            except Exception as exc:  # a scene-level crash: record it, go on with the shard
-                _record_failure(root, split, k, exc)
-                summ.scenes_failed += 1
-                continue
-            _record_done(root, split, k, t0, j["views"], shard)
-            summ.images += j["views"]
-            summ.scenes_done += 1
-            bar.update(j["views"])
+        marker = ProgressMarker(root, split)
+        try:
+            for k in todo:
+                t0 = time.time()
+                try:
+                    _render_scene(k, spec, assets, renderer, split_dir, summ, sample_scene, marker)
+                except (KeyboardInterrupt, HwangmodError):
+                    raise
+                except Exception as exc:  # a scene-level crash: record it, go on with the shard
+                    _record_failure(root, split, k, exc)
+                    summ.scenes_failed += 1
+                    continue
+                _record_done(root, split, k, t0, j["views"], shard)
+                marker.set(k, "done")
+                summ.images += j["views"]
+                summ.scenes_done += 1
+                bar.update(j["views"])
+        finally:
+            marker.close()
         bar.close()
     if finalize is True or (finalize == "auto" and len(complete_scenes(spec)) == j["scenes"]):
         t = time.perf_counter()
@@ -207,15 +267,18 @@ def make_renderer(render_cfg: dict):
     return BlenderRenderer(render_cfg)
 
 
-def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene):
+def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene, marker):
+    marker.set(k, "sample")
     t = time.perf_counter()
     scene = sample_scene(spec.preset, spec.sampling(), assets, k)
     summ.stages["sample"] += time.perf_counter() - t
+    marker.set(k, "build")
     t = time.perf_counter()
     renderer.build(scene, assets)
     summ.stages["build"] += time.perf_counter() - t
     passes = []
-    for view in scene["views"]:
+    for i, view in enumerate(scene["views"]):
+        marker.set(k, "render", i)
         t = time.perf_counter()
         p = renderer.render_view(view)
         summ.stages["render"] += time.perf_counter() - t
@@ -226,6 +289,7 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
             p["depth_noisy_mm"] = realsense_d435(p["depth_mm"], spec.camera["fx"],
                                                  np.random.default_rng(view["cycles_seed"]), **dn)
         passes.append(p)
+    marker.set(k, "write")
     t = time.perf_counter()
     tmp = split_dir / f"{TMP_PREFIX}{layout.scene_name(k)}-{os.getpid()}"
     if tmp.exists():
