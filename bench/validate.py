@@ -1,15 +1,21 @@
-"""Benchmark: `hwangmod validate` (all checks) and `hwangmod stats` images/s, and memory against size.
+"""Benchmark: `hwangmod validate` (all default checks) and `hwangmod stats` images/s, cold and warm cache.
 
-A 640x480 dataset with ~10 fruit and ~20 leaves per scene is rendered once with the raster engine
-(exact labels; RGB is flat-shaded, which does not change the validator's work), then its scene folders
-are replicated to reach the target sizes (validation cost per image does not depend on which scene it is).
-Each measurement runs in a fresh process so peak RSS is per size.
-Run: .venv/bin/python bench/validate.py [--images 1000] [--base-scenes 10]
+A dataset of ``--images`` DISTINCT 640x480 images (``--images / 2`` scenes x 2 views, 10 fruit and 20
+leaves per scene, volume preset) is rendered with the raster engine (exact labels; flat-shaded RGB, which
+does not change the validator's work). Every measurement runs in a fresh process, ``--repeats`` times:
+
+* cold: the page cache is dropped first (``sync; echo 3 > /proc/sys/vm/drop_caches``, needs root; the
+  table says "not permitted" where it is refused and the run is then skipped);
+* warm: the run before (the last cold one) has read the dataset into the cache.
+
+Prints runs / min / median / max of images/s per configuration and writes bench/results/validate.json.
+Run: .venv/bin/python bench/validate.py [--images 1000] [--repeats 3] [--keep DIR]
+(``--keep DIR`` renders into DIR once and reuses it on later calls.)
 """
 
 import argparse
 import json
-import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -29,28 +35,32 @@ root, what, workers = sys.argv[1], sys.argv[2], int(sys.argv[3])
 t = time.perf_counter()
 if what == "validate":
     r = validate_dataset(root, workers=workers)
-    n, bad = r.images_checked, r.errors
+    n, bad = r.images_checked, [str(f) for f in r.findings[:5]]
 else:
     s = dataset_stats(root)
-    n, bad = sum(v["images"] for v in s.values()), 0
+    n, bad = sum(v["images"] for v in s.values()), []
 dt = time.perf_counter() - t
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-print(json.dumps({"images": n, "seconds": dt, "errors": bad, "rss_mb": rss, "child_rss_mb": kids}))
+print(json.dumps({"images": n, "seconds": dt, "findings": bad, "rss_mb": rss, "child_rss_mb": kids}))
 """
 
 
-def build(d: Path, base_scenes: int, images: int) -> Path:
+def build(d: Path, images: int) -> Path:
+    """Render ``images`` distinct images (images // 2 scenes, 2 views) into ``d / 'ds'``; reuse if done."""
+    out = d / "ds"
+    if (out / SPLIT).is_dir() and len(list((out / SPLIT).iterdir())) >= images // 2:
+        return out
     preset = (REPO / "scenes" / "volume.toml").read_text()
     preset = preset.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
     (d / "bench.toml").write_text(preset)
     (d / "job.toml").write_text(f"""
 [job]
-scenes = {base_scenes}
+scenes = {images // 2}
 views = 2
 seed = 11
 scene = "{d / 'bench.toml'}"
-output = "{d / 'base'}"
+output = "{out}"
 models = "{REPO / 'meshes/models'}"
 occluders = "{REPO / 'meshes/occluders'}"
 [render]
@@ -61,47 +71,57 @@ height = 480
     from hwangmod.farm.runner import render_job
 
     render_job(d / "job.toml", progress=False)
-    return replicate(d / "base", d / f"ds{images}", images)
-
-
-def replicate(src_root: Path, out: Path, images: int) -> Path:
-    """A copy of ``src_root`` whose split holds ``images // 2`` scenes (2 views each), cycling its scenes."""
-    from hwangmod.bop.layout import DatasetLayout
-
-    src, dst = DatasetLayout(src_root), DatasetLayout(out)
-    shutil.copytree(src_root, out, ignore=shutil.ignore_patterns(SPLIT))
-    dst.split_dir(SPLIT).mkdir()
-    scenes = src.scene_ids(SPLIT)
-    for k in range(images // 2):
-        shutil.copytree(src.scene(SPLIT, scenes[k % len(scenes)]).dir, dst.scene(SPLIT, k).dir)
     return out
+
+
+def drop_caches() -> bool:
+    """Drop the page cache (root only); False where it is not permitted."""
+    try:
+        subprocess.run(["sync"], check=True)
+        Path("/proc/sys/vm/drop_caches").write_text("3\n")
+        return True
+    except OSError:
+        return False
 
 
 def run(root: Path, what: str, workers: int = 1) -> dict:
     r = subprocess.run([sys.executable, "-c", MEASURE, str(root), what, str(workers)], check=True,
-                       capture_output=True, text=True)
+                       capture_output=True, text=True, cwd=REPO)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--images", type=int, default=1000)
-    ap.add_argument("--base-scenes", type=int, default=10)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--keep", type=Path, help="render into (and reuse) this folder")
     a = ap.parse_args()
     rows = []
-    with tempfile.TemporaryDirectory() as d:
-        d = Path(d)
-        from hwangmod.bop.layout import DatasetLayout
-
-        small = build(d, a.base_scenes, a.images // 4)
-        big = replicate(small, d / f"ds{a.images}", a.images)
-        per = json.loads(DatasetLayout(d / "base").valid_poses_summary(SPLIT).read_text())
-        inst = (per["1"]["instances"] + per["2"]["instances"]) / (2 * a.base_scenes)
-        for root, label in ((small, f"{a.images // 4} images"), (big, f"{a.images} images")):
-            for what, workers in (("validate", 1), ("validate", 2), ("stats", 1)):
-                m = run(root, what, workers)
-                assert m["errors"] == 0, m
+    with tempfile.TemporaryDirectory() as tmp:
+        d = a.keep or Path(tmp)
+        d.mkdir(parents=True, exist_ok=True)
+        root = build(d, a.images)
+        per = json.loads((root / SPLIT / "valid_poses_summary.json").read_text())
+        inst = (per["1"]["instances"] + per["2"]["instances"]) / a.images
+        can_drop = drop_caches()
+        for what, workers in [("validate", 1), ("validate", 2), ("stats", 1)]:
+            # cold runs first (the cache dropped before each), then warm ones (the run before has read
+            # every file; without root the first warm run is preceded by an unmeasured one)
+            if not can_drop:
+                run(root, what, workers)
+            for cache in ("cold", "warm") if can_drop else ("warm",):
+                rates, rss = [], 0.0
+                for _ in range(a.repeats):
+                    if cache == "cold":
+                        drop_caches()
+                    m = run(root, what, workers)
+                    assert not m["findings"], m
+                    rates.append(m["images"] / m["seconds"])
+                    rss = max(rss, m["rss_mb"], m["child_rss_mb"])
                 rows.append({"command": f"{what} --workers {workers}" if what == "validate" else what,
-                             "dataset": f"{label}, 640x480, {inst:.1f} inst/img", "images_per_s": m["images"] / m["seconds"],
-                             "seconds": m["seconds"], "peak_rss_mb": max(m["rss_mb"], m["child_rss_mb"])})
+                             "cache": cache, "dataset": f"{a.images} distinct images, 640x480, {inst:.1f} inst/img",
+                             "runs": len(rates), "min": min(rates), "median": statistics.median(rates),
+                             "max": max(rates), "peak_rss_mb": rss})
+        if not can_drop:
+            print("cold cache: not permitted (echo 3 > /proc/sys/vm/drop_caches refused)")
     report("validate", rows)

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import write_job
+from conftest import REPO, write_job
 from hwangmod.bop import jsonio
 from hwangmod.classes import HARVEST_RANGE_MM
 from hwangmod.cli import main
@@ -235,6 +235,106 @@ def c_pose_shifted(ds):
     _edit_json(ds / S0 / "scene_gt.json", lambda d: d[str(im)][g]["cam_t_m2c"].__setitem__(0, d[str(im)][g]["cam_t_m2c"][0] + 40.0))
 
 
+# ---------------------------------------------------------------- pixel rules against the re-rasterised model
+# Each of these keeps every JSON file consistent with the damaged masks (scene_gt_coco.json is removed: a
+# warning), so only the rule it is written for can see it.
+
+
+def _masks(ds, im, g):
+    rd = lambda sub: cv2.imread(str(ds / S0 / sub / f"{im:06d}_{g:06d}.png"), cv2.IMREAD_UNCHANGED) > 0  # noqa: E731
+    return rd("mask"), rd("mask_visib")
+
+
+def _box(m):
+    ys, xs = np.nonzero(m)
+    return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min()), int(ys.max() - ys.min())] if len(xs) else [-1] * 4
+
+
+def _rewrite(ds, im, g, mask=None, visib=None, px_all_delta=0):
+    """Write new masks of (im, g) and the gt_info entry they imply (computed here with numpy); -> the
+    damaged file, which the finding must name."""
+    old_m, old_v = _masks(ds, im, g)
+    m, v = (old_m if mask is None else mask), (old_v if visib is None else visib)
+    for sub, a in (("mask", m), ("mask_visib", v)):
+        cv2.imwrite(str(ds / S0 / sub / f"{im:06d}_{g:06d}.png"), a.astype(np.uint8) * 255)
+    depth = cv2.imread(str(ds / S0 / "depth" / f"{im:06d}.png"), cv2.IMREAD_UNCHANGED)
+
+    def fn(d):
+        e = d[str(im)][g]
+        e["px_count_all"] += int(m.sum()) - int(old_m.sum()) + px_all_delta
+        e.update(px_count_visib=int(v.sum()), px_count_valid=int((m & (depth > 0)).sum()), bbox_visib=_box(v),
+                 visib_fract=int(v.sum()) / e["px_count_all"])
+        if mask is not None:
+            e["bbox_obj"] = _box(m)
+
+    _edit_json(ds / S0 / "scene_gt_info.json", fn)
+    (ds / S0 / "scene_gt_coco.json").unlink(missing_ok=True)
+    if px_all_delta:
+        return f"{S0}/scene_gt_info.json"
+    return f"{S0}/{'mask' if mask is not None else 'mask_visib'}/{im:06d}_{g:06d}.png"
+
+
+def _interior(ds, min_visib=0.5):
+    """(im, gt) of a well visible instance whose mask is at least 4 px clear of the image border."""
+    info = jsonio.load_scene_gt_info(ds / S0 / "scene_gt_info.json")
+    for im, lst in sorted(info.items()):
+        for g, e in enumerate(lst):
+            m, _ = _masks(ds, im, g)
+            x, y, w, h = e["bbox_obj"]
+            if e["visib_fract"] > min_visib and x >= 4 and y >= 4 and x + w < m.shape[1] - 4 and y + h < m.shape[0] - 4:
+                return im, g
+    raise AssertionError("fixture has no well visible instance clear of the border")
+
+
+def c_amodal_dilated(ds):
+    im, g = _interior(ds)
+    m, _ = _masks(ds, im, g)
+    return _rewrite(ds, im, g, mask=cv2.dilate(m.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+
+
+def c_visib_shrunken(ds):
+    im, g = _interior(ds)
+    _, v = _masks(ds, im, g)
+    return _rewrite(ds, im, g, visib=cv2.erode(v.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0)
+
+
+def c_visib_overlap(ds):
+    """Pixels where instance a hides instance b are also marked visible for b (b's mask_visib ⊆ mask holds)."""
+    info = jsonio.load_scene_gt_info(ds / S0 / "scene_gt_info.json")
+    for im, lst in sorted(info.items()):
+        for a in range(len(lst)):
+            for b in range(len(lst)):
+                ma, va = _masks(ds, im, a)
+                mb, vb = _masks(ds, im, b)
+                if a != b and np.count_nonzero(mb & va) >= 5:
+                    return _rewrite(ds, im, b, visib=vb | (mb & va))
+    raise AssertionError("fixture has no occluding pair of fruit")
+
+
+def c_visib_occluded(ds):
+    """Leaf-occluded pixels of a fruit (no instance sees them) marked visible: 10-40 % of the new mask."""
+    info = jsonio.load_scene_gt_info(ds / S0 / "scene_gt_info.json")
+    for im, lst in sorted(info.items()):
+        seen = np.logical_or.reduce([_masks(ds, im, g)[1] for g in range(len(lst))])
+        for g in range(len(lst)):
+            m, v = _masks(ds, im, g)
+            hidden = m & ~seen
+            if v.sum() >= 30 and 0.1 <= hidden.sum() / (v.sum() + hidden.sum()) <= 0.4:
+                return _rewrite(ds, im, g, visib=v | hidden)
+    raise AssertionError("fixture has no partly leaf-occluded fruit")
+
+
+def c_px_count_all_border(ds):
+    """px_count_all of a mask cut by the image border counted in the image only (visib_fract inflated)."""
+    info = jsonio.load_scene_gt_info(ds / S0 / "scene_gt_info.json")
+    for im, lst in sorted(info.items()):
+        for g, e in enumerate(lst):
+            m, v = _masks(ds, im, g)
+            if v.any() and e["px_count_all"] >= m.sum() + 5:
+                return _rewrite(ds, im, g, px_all_delta=int(m.sum()) - e["px_count_all"])
+    raise AssertionError("fixture has no visible instance cut by the border")
+
+
 CATALOGUE = [
     # (corruption, file the finding names (substring), message (substring))
     (c_delete_mask, "mask/000000_000000.png", "mask of gt 0 is missing"),
@@ -268,6 +368,11 @@ CATALOGUE = [
     (c_delete_depth, "depth/000001.png", "depth image is missing"),
     (c_truncated_png, "mask_visib/000001_000000.png", "not a readable PNG"),
     (c_pose_shifted, "mask/", "projected model points"),
+    (c_amodal_dilated, "mask/", "mask differs from the model re-rasterised at the GT pose"),
+    (c_visib_shrunken, "mask_visib/", "mask_visib too small"),
+    (c_visib_overlap, "mask_visib/", "visible pixels are also visible in 0000"),
+    (c_visib_occluded, "mask_visib/", "have the model's depth within"),
+    (c_px_count_all_border, "scene_gt_info.json", "beyond the image border"),
 ]
 
 
@@ -279,16 +384,102 @@ def test_clean_dataset_has_no_findings(clean, capsys):
     assert rep.findings == [] and rep.images_checked == 6 and rep.instances_checked > 0
 
 
+PRESETS = {  # clean data of every preset and option the pixel rules must accept (the raster engine;
+    # test_render.py validates a Cycles dataset)
+    "canopy_depth_noise": ("canopy", '[depth_noise]\nenabled = true\n'),
+    "single_test_split": ("single", ""),
+    "sequence": ("canopy", '[sequence]\nenabled = true\ntrajectory = "row"\n'),
+    "depth_test_visibility": ("volume", '[annotate]\nvisibility = "depth_test"\n'),
+    "depth_scale_1mm": ("volume", "depth_scale = 1.0\n"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_every_preset_validates_clean(tmp_path, name):
+    scene, extra = PRESETS[name]
+    render = 'engine = "raster"\n' + (extra if not extra.startswith("[") else "")
+    job = write_job(tmp_path, name, scenes=3, views=2, width=160, height=120, scene=scene, extra=render)
+    if extra.startswith("["):
+        job.write_text(job.read_text() + extra)
+    render_job(job, progress=False)
+    rep = validate_dataset(tmp_path / f"out-{name}")
+    assert rep.images_checked == 6 and rep.instances_checked > 0
+    assert rep.findings == [], [f.line() for f in rep.findings]
+
+
+def _posed_models(seed, n=6):
+    """(uv in a box, z, faces, width, height, verts_cam, K_box) of the repo's models at random poses."""
+    from scipy.spatial.transform import Rotation
+
+    from hwangmod.bop.ply import read_ply_strict
+    from hwangmod.geometry import project_cam, transform
+
+    rng = np.random.default_rng(seed)
+    K = np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]])
+    out = []
+    for k in range(n):
+        m = read_ply_strict(REPO / "meshes" / "models" / f"obj_00000{1 + k % 2}.ply", toolkit_types=True)
+        R = Rotation.random(random_state=rng.integers(1 << 31)).as_matrix()
+        t = np.array([rng.uniform(-80, 80), rng.uniform(-60, 60), rng.uniform(150, 700)])
+        vc = transform(R, t, m.vertices)
+        uv, z = project_cam(K, vc)
+        x0, y0 = int(np.floor(uv[:, 0].min())) - 3, int(np.floor(uv[:, 1].min())) - 2  # uneven margins
+        w, h = int(np.ceil(uv[:, 0].max())) + 2 - x0, int(np.ceil(uv[:, 1].max())) + 4 - y0
+        Kb = K.copy()
+        Kb[0, 2] -= x0
+        Kb[1, 2] -= y0
+        out.append((uv - (x0, y0), z, np.asarray(m.faces, np.int64), w, h, vc, Kb, m))
+    return out
+
+
+def test_span_rasteriser_equals_the_project_rasteriser():
+    """validate/spans.py (the validator's oracle) against hwangmod.raster, pixel for pixel, with and without
+    back-face culling; and a box cut through the mesh (the canvas border) on both."""
+    from hwangmod.raster import rasterize
+    from hwangmod.validate.spans import orientation, raster_box
+
+    for uv, z, f, w, h, vc, Kb, m in _posed_models(5):
+        ref, _ = rasterize(Kb, w, h, [(vc, f)])
+        o = orientation(m.vertices, f)
+        assert o == 1  # the repo's models are closed and wound outward
+        for cull in (0, o):
+            d = raster_box(uv, z, f, w, h, cull=cull)
+            assert np.array_equal(d > 0, ref > 0)
+            assert np.abs(d - ref).max() < 1e-9  # mm
+        cut = raster_box(uv - (w // 3, h // 4), z, f, w // 2, h // 2, cull=o)
+        ref_cut, _ = rasterize(Kb - [[0, 0, w // 3], [0, 0, h // 4], [0, 0, 0]], w // 2, h // 2, [(vc, f)])
+        assert np.array_equal(cut > 0, ref_cut > 0) and (cut > 0).any()
+
+
+def test_span_rasteriser_against_geometry():
+    """A square of side 41 px facing the camera covers exactly the 41 x 41 pixel centres of its closed box,
+    at its planar depth; an open or inconsistently wound mesh is not culled."""
+    from hwangmod.validate.spans import orientation, raster_box
+
+    uv = np.array([[2.0, 3.0], [42.0, 3.0], [42.0, 43.0], [2.0, 43.0]])
+    z = np.full(4, 500.0)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    d = raster_box(uv, z, f, 50, 50)
+    assert (d > 0).sum() == 41 * 41 and np.all(d[3:44, 2:43] == 500.0)
+    assert orientation(np.c_[uv, z], f) == 0  # open
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
+    tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    assert orientation(tet, tf) == 1 and orientation(tet, tf[:, ::-1]) == -1
+    assert orientation(tet, np.r_[tf[:3], tf[3:, ::-1]]) == 0  # one face flipped
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("corrupt,file,message", CATALOGUE, ids=[c[0].__name__[2:] for c in CATALOGUE])
 def test_corruption_is_found(ds, capsys, corrupt, file, message):
-    corrupt(ds)
+    damaged = corrupt(ds)  # the pixel-rule corruptions return the file they damaged
     rc = main(["validate", str(ds)])
     cap = capsys.readouterr()
     assert rc == 1, cap.out
     assert "Traceback" not in cap.out + cap.err
     hits = [ln for ln in cap.out.splitlines() if ln.startswith("error") and file in ln and message in ln]
     assert hits, f"expected '{message}' on {file}; got:\n{cap.out}"
+    assert damaged is None or any(damaged in ln for ln in hits), f"expected {damaged} named; got:\n{cap.out}"
 
 
 def test_json_output_and_sample(ds, capsys):

@@ -25,11 +25,14 @@ from hwangmod.validate.report import Finding, Sink
 
 @dataclass
 class ModelData:
-    """What the image checks need of a model: points for projection, front-facing test and diameter."""
+    """What the image checks need of a model: points for projection, the mesh to re-rasterise, diameter."""
 
     points: np.ndarray  # (<= PROJ_POINTS, 3) mm, model frame
-    depth_points: np.ndarray  # (<= DEPTH_POINTS, 3) mm, model frame
-    depth_normals: np.ndarray  # (<= DEPTH_POINTS, 3) unit vertex normals
+    vertices: np.ndarray  # (N, 3) float64 mm, model frame: models/ (the renderer's mesh)
+    faces: np.ndarray  # (M, 3) int64 vertex indices
+    orientation: int  # +1 / -1 closed with outward / inward winding, 0 open or mixed (spans.orientation)
+    face_normals: np.ndarray  # (M, 3) (v1 - v0) x (v2 - v0), model frame, unnormalised
+    face_offsets: np.ndarray  # (M,) face_normals . v0 (mm^3)
     diameter: float  # mm
 
 
@@ -40,7 +43,7 @@ class RunContext:
     obj_ids: list[int]  # of models/models_info
     models: dict[int, ModelData]
     sample: int | None  # images checked per scene (None: all)
-    depth_tol: float  # mm, median |depth - model| at visible pixels
+    depth_tol: float  # mm, per-pixel |depth - model depth| at visible pixels (plus depth_scale / 2)
     min_visib_fract: float  # the split's valid-poses threshold
 
 

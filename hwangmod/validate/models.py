@@ -1,5 +1,6 @@
 """Model checks: models/ (required) and models_eval/ (optional) PLYs load as triangle meshes and agree
-with their models_info (mm); returns the subsampled points the image checks project."""
+with their models_info (mm); returns, per models/ model, the subsampled points the image checks project
+and the whole mesh (vertices mm, triangle faces) that :mod:`hwangmod.validate.amodal` re-rasterises."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ from hwangmod.bop import jsonio, layout
 from hwangmod.errors import FormatError, MeshError
 from hwangmod.validate.context import ModelData
 from hwangmod.validate.report import Sink
+from hwangmod.validate.spans import orientation
 
 PROJ_POINTS = 300  # model points projected per instance
-DEPTH_POINTS = 600  # front-facing model points compared with the depth image per instance
 INFO_KEYS = ("diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z")
 
 
@@ -23,7 +24,7 @@ def _subsample(n: int, k: int) -> np.ndarray:
 
 def check_models(root: Path, sink: Sink) -> tuple[dict[int, dict], dict[int, ModelData]]:
     """-> (models/ models_info {obj_id: record}, {obj_id: ModelData}); every problem goes to ``sink``."""
-    from hwangmod.bop.ply import read_ply_strict, vertex_normals
+    from hwangmod.bop.ply import read_ply_strict
     from hwangmod.mesh.info import model_info
 
     dl = layout.DatasetLayout(root)
@@ -61,7 +62,8 @@ def check_models(root: Path, sink: Sink) -> tuple[dict[int, dict], dict[int, Mod
                 if abs(ref[k] - rec[k]) > max(0.01, 1e-4 * ref["diameter"]):
                     sink.error(dl.models_info(kind), f"obj {o}: {k} is {rec[k]:.4f} but the model gives {ref[k]:.4f} mm")
             if required:
-                n = vertex_normals(m.vertices, m.faces) if m.normals is None else m.normals
-                i, j = _subsample(len(m.vertices), PROJ_POINTS), _subsample(len(m.vertices), DEPTH_POINTS)
-                data[o] = ModelData(m.vertices[i], m.vertices[j], n[j], ref["diameter"])
+                v, f = np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+                n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+                data[o] = ModelData(v[_subsample(len(v), PROJ_POINTS)], v, f, orientation(v, f), n,
+                                    np.einsum("ij,ij->i", n, v[f[:, 0]]), ref["diameter"])
     return infos, data

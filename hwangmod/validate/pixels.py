@@ -1,6 +1,7 @@
 """Image checks of one image: image sizes and types, mask values, gt_info recomputed from the masks and
-the depth PNG, projected model points inside the amodal mask, depth at visible pixels against the model
-surface at the GT pose (mm). Pixel centres at integer coordinates (OpenCV), boxes inclusive."""
+the depth PNG, projected model points inside the amodal mask, and (:mod:`hwangmod.validate.amodal`) the
+masks, px_count_all and the depth (mm) against the model re-rasterised at its GT pose, no two visible
+masks overlapping. Pixel centres at integer coordinates (OpenCV), boxes inclusive."""
 
 from __future__ import annotations
 
@@ -14,13 +15,14 @@ from hwangmod.bop import images, layout
 from hwangmod.bop.gt_info import NO_BBOX
 from hwangmod.errors import FormatError
 from hwangmod.geometry import project_cam, transform
+from hwangmod.validate import amodal
 from hwangmod.validate.context import ImageContext, Instance, SceneContext
 from hwangmod.validate.report import Sink
 
 PROJ_MIN_INSIDE = 0.98  # share of projected model points that must fall in the (1 px dilated) mask
 PROJ_MIN_PIXELS = 30  # smaller masks are not judged by projection (a few pixels cannot say much)
+PROJ_MIN_POINTS = 10  # nor are fewer projected points inside the image
 FRONT_MM = 1e-3  # camera-frame z (mm) a model point must exceed to be projected
-DEPTH_MIN_POINTS = 10  # fewer comparable points: the depth check says nothing
 VISIB_TOL = 1e-6
 
 
@@ -64,8 +66,10 @@ def _inside_dilated(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarra
     return hit
 
 
-def check_gt_info(ic: ImageContext, inst: Instance) -> None:
-    """px counts, visib_fract, bbox_visib and bbox_obj of one instance against its masks and depth."""
+def check_gt_info(ic: ImageContext, inst: Instance, border: tuple[int, int, int] | None = None) -> None:
+    """px counts, visib_fract, bbox_visib and bbox_obj of one instance against its masks and depth;
+    ``border``: the re-raster's pixel counts beyond the image (:func:`amodal.check_amodal`), which judge
+    px_count_all of a mask touching the border (without them it can only be checked as >= the mask)."""
     sink, gi, M, V = ic.sink, inst.info, inst.mask, inst.visib
     W, H = ic.size
     w = f"image {ic.im_id} gt {inst.gt_id}"
@@ -80,7 +84,9 @@ def check_gt_info(ic: ImageContext, inst: Instance) -> None:
     if gi["px_count_valid"] != n_valid:
         sink.error(f, f"{w}: px_count_valid is {gi['px_count_valid']} but mask ∩ valid depth has {n_valid} pixels")
     truncated = bm is None or bm[0] == 0 or bm[1] == 0 or bm[2] == W - 1 or bm[3] == H - 1
-    if (gi["px_count_all"] != n_m) if not truncated else (gi["px_count_all"] < n_m):
+    if truncated and border is not None and amodal.check_px_count_all_border(ic, inst, border):
+        pass
+    elif (gi["px_count_all"] != n_m) if not truncated else (gi["px_count_all"] < n_m):
         rel = "at least" if truncated else "exactly"
         sink.error(f, f"{w}: px_count_all is {gi['px_count_all']} but mask has {rel} {n_m} pixels")
     pa = gi["px_count_all"]
@@ -118,48 +124,14 @@ def check_projection(ic: ImageContext, inst: Instance) -> None:
     H, W = M.shape
     # one pixel clear of the border: there the true silhouette continues outside the image
     inside = (u >= 1) & (u < W - 1) & (v >= 1) & (v < H - 1)
-    if np.count_nonzero(M) < PROJ_MIN_PIXELS:
-        return  # too small to judge at pixel precision
-    if inside.sum() < 3 and np.count_nonzero(M[1:-1, 1:-1]) >= PROJ_MIN_PIXELS:
-        ic.sink.error(inst.mask_path, "projected model points fall outside the image although the instance is "
-                                      "visible (pose, units or axes wrong?)")
+    if np.count_nonzero(M) < PROJ_MIN_PIXELS or inside.sum() < PROJ_MIN_POINTS:
+        # too small to judge at pixel precision; a thin sliver at the border may hold no sampled point (a
+        # pose that puts the model elsewhere is found by the re-raster, amodal.check_amodal)
         return
     share = float(_inside_dilated(M, u[inside], v[inside]).mean())
     if share < PROJ_MIN_INSIDE:
         ic.sink.error(inst.mask_path, f"only {100 * share:.0f}% of the projected model points fall inside the mask "
                                       "(pose, units or axes wrong?)")
-
-
-def check_depth(ic: ImageContext, inst: Instance) -> None:
-    """Median |bilinear depth - model z| over front-facing model points seen by this instance <= depth_tol."""
-    md, V, g = ic.scene.run.models[inst.gt["obj_id"]], inst.visib, inst.gt
-    R = g["cam_R_m2c"]
-    p = transform(R, g["cam_t_m2c"], md.depth_points)
-    n = md.depth_normals @ R.T
-    sel = (np.einsum("ij,ij->i", n, p) < 0) & (p[:, 2] > FRONT_MM)
-    if sel.sum() < DEPTH_MIN_POINTS:
-        return
-    uv, z = project_cam(ic.K, p[sel])
-    H, W = V.shape
-    ok = (uv[:, 0] >= 0) & (uv[:, 0] < W - 1) & (uv[:, 1] >= 0) & (uv[:, 1] < H - 1)
-    uv, z = uv[ok], z[ok]
-    u0, v0 = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
-    a, b = uv[:, 0] - u0, uv[:, 1] - v0
-    # bilinear depth at the point's sub-pixel position, where all four neighbours see this instance
-    corners = [(v0, u0, (1 - a) * (1 - b)), (v0, u0 + 1, a * (1 - b)), (v0 + 1, u0, (1 - a) * b), (v0 + 1, u0 + 1, a * b)]
-    keep = np.ones(len(z), bool)
-    d = np.zeros(len(z))
-    for vv, uu, wgt in corners:
-        dv = ic.depth_mm[vv, uu]
-        keep &= V[vv, uu] & (dv > 0)
-        d += wgt * dv
-    if keep.sum() < DEPTH_MIN_POINTS:
-        return
-    err = float(np.median(np.abs(d[keep] - z[keep])))
-    tol = ic.scene.run.depth_tol
-    if err > tol:
-        ic.sink.error(ic.depth_path, f"gt {inst.gt_id}: depth at visible pixels differs from the model at the GT "
-                                     f"pose by {err:.1f} mm (median; tolerance {tol:g} mm; depth_scale or pose wrong?)")
 
 
 def _image_context(sc: SceneContext, im_id: int) -> ImageContext | None:
@@ -206,15 +178,26 @@ def check_image(sc: SceneContext, im_id: int) -> tuple[int, list[Instance] | Non
     ic = _image_context(sc, im_id)
     if ic is None:
         return 0, None
-    visible = []
-    for gt_id in range(len(sc.gt[im_id])):
-        inst = _instance(ic, gt_id)
-        if inst is None:
+    insts = [_instance(ic, g) for g in range(len(sc.gt[im_id]))]
+    loaded = [i for i in insts if i is not None]
+    owner = amodal.visible_owner(ic, loaded) if len(loaded) == len(insts) else None
+    tol = amodal.depth_tolerance(ic)
+    depth_stats = []
+    for inst in loaded:
+        md = sc.run.models.get(inst.gt["obj_id"])
+        border = None
+        if md is not None:
+            mr = amodal.model_raster(ic, inst, md)
+            border = amodal.check_amodal(ic, inst, mr)
+        check_gt_info(ic, inst, border)
+        if md is None:
             continue
-        check_gt_info(ic, inst)
-        if inst.info["visib_fract"] > 0 and inst.gt["obj_id"] in sc.run.models:
+        if inst.info["visib_fract"] > 0:
             check_projection(ic, inst)
-            check_depth(ic, inst)
-        if inst.box_visib is not None:
-            visible.append(inst)
-    return len(sc.gt[im_id]), visible
+        st = amodal.visible_depth(ic, inst, mr, tol)
+        if st is not None:
+            depth_stats.append((inst, st))
+        if owner is not None:
+            amodal.check_missed(ic, inst, mr, owner, tol)
+    amodal.report_depth(ic, depth_stats, tol)
+    return len(sc.gt[im_id]), [i for i in loaded if i.box_visib is not None]
