@@ -1,4 +1,4 @@
-"""Shared helpers for bench/*.py: machine description, table printing, JSON results."""
+"""Shared helpers for bench/*.py: machine description, table printing, JSON results, run statistics."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import json
 import os
 import platform
 import resource
+import statistics
 import time
 from pathlib import Path
 
@@ -35,17 +36,26 @@ class Timer:
         self.s = time.perf_counter() - self.t0
 
 
-def report(name: str, rows: list[dict]) -> None:
-    """Print rows as a table and write bench/results/<name>.json."""
+def spread(values) -> dict:
+    """{"runs", "min", "median", "max"} of a list of measurements (one per run)."""
+    v = [float(x) for x in values]
+    return {"runs": len(v), "min": min(v), "median": statistics.median(v), "max": max(v)}
+
+
+def report(name: str, rows: list[dict], meta: dict | None = None) -> None:
+    """Print rows as a table and write bench/results/<name>.json (with ``meta``: settings, raw runs)."""
     keys = list(rows[0])
-    width = {k: max(len(k), *(len(_fmt(r[k])) for r in rows)) for k in keys}
+    width = {k: max(len(k), *(len(_fmt(r.get(k, ""))) for r in rows)) for k in keys}
     print(f"# {name} — {machine()}")
     print("  ".join(k.ljust(width[k]) for k in keys))
     for r in rows:
-        print("  ".join(_fmt(r[k]).ljust(width[k]) for k in keys))
+        print("  ".join(_fmt(r.get(k, "")).ljust(width[k]) for k in keys))
     out = Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
-    (out / f"{name}.json").write_text(json.dumps({"machine": machine(), "rows": rows}, indent=1))
+    doc = {"machine": machine(), "rows": rows}
+    if meta:
+        doc["meta"] = meta
+    (out / f"{name}.json").write_text(json.dumps(doc, indent=1))
 
 
 def _fmt(v) -> str:

@@ -1,11 +1,27 @@
-"""Benchmark: per-stage render times at 640x480 with ~10 fruit and ~20 leaves (volume preset).
+"""Benchmark: hwangmod's Cycles render of a job against a BARE Cycles render of the same SceneSpecs.
 
-Stages: process start + import bpy, sampling, scene build, Cycles render (bpy.ops.render.render + EXR
-decode), annotation + writing, finalize. Also images/hour and total wall / bare Cycles time.
-Run: .venv/bin/python bench/render.py [--scenes 2] [--samples 32] [--width 640 --height 480]
+Scene: the volume preset with 10 fruit and 20 leaves, 640x480, ``--samples`` spp with adaptive sampling
+OFF (``adaptive_threshold = 0``), so both sides trace exactly the job's sample count; denoiser, bounces,
+filter and threads are the job's defaults and go into the .blend unchanged.
+
+Per run, each side is one fresh process timed from outside (process start and ``import bpy`` included):
+
+* **hwangmod**: ``render_job`` on the job (sample -> build -> Cycles with depth + index passes into a
+  multilayer EXR -> decode -> annotate + write BOP files -> finalize); the stages come from its summary.
+* **bare**: plain bpy, no hwangmod module imported: open the .blend that hwangmod's renderer built from
+  the same ``scene_spec.json`` (exported once, untimed, before the first bare run), disable the Z and
+  object-index passes, output an 8-bit PNG of the Combined pass, set each view's camera matrix and Cycles
+  seed, ``bpy.ops.render.render(write_still=True)``.
+
+"wall / bare wall" divides the two process walls of the same run; the sides alternate in order from run
+to run. Every figure is given as min / median / max over ``--runs`` runs (none is best-of-N).
+Run: .venv/bin/python bench/render.py [--runs 3] [--scenes 2] [--samples 32] [--width 640 --height 480]
 """
 
+from __future__ import annotations
+
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -13,26 +29,126 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import report  # noqa: E402
+from _common import report, spread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+TAG = "BENCH_JSON "
 
-if __name__ == "__main__":
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--scenes", type=int, default=2)
-    ap.add_argument("--samples", type=int, default=32)
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--height", type=int, default=480)
-    a = ap.parse_args()
+HWANGMOD = r"""
+import json, sys, time
+t0 = time.perf_counter()
+from hwangmod.farm.runner import render_job
+s = render_job(sys.argv[1], out=sys.argv[2], progress=False)
+print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), "in_process_s": time.perf_counter() - t0}))
+"""
+
+# untimed: hwangmod's own renderer builds each saved SceneSpec once; the .blend and the view cameras are saved
+EXPORT = r"""
+import json, sys
+from pathlib import Path
+from hwangmod.bop.layout import DatasetLayout
+from hwangmod.farm.job import load_job
+from hwangmod.farm.runner import job_obj_ids
+from hwangmod.geometry import M_PER_MM, blender_matrix_world
+from hwangmod.render.blender import BlenderRenderer
+from hwangmod.scene.assets import load_assets
+from hwangmod.scene.spec import load_spec
+import bpy
+job, data, out = load_job(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
+j = job.job
+assets = load_assets(j["models"], j["occluders"], job_obj_ids(job), j["models_eval"], job.path)
+renderer = BlenderRenderer(job.render)
+scenes = []
+for k in range(j["scenes"]):
+    spec = load_spec(DatasetLayout(data).scene(j["split"], k).scene_spec)
+    renderer.build(spec, assets)
+    views = []
+    for v in spec["views"]:
+        M = blender_matrix_world(v["R_w2c"], v["t_w2c"])
+        M[:3, 3] *= M_PER_MM
+        views.append({"matrix_world": M.tolist(), "seed": int(v["cycles_seed"])})
+    path = out / f"scene_{k}.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    scenes.append({"blend": str(path), "views": views})
+(out / "scenes.json").write_text(json.dumps(scenes))
+"""
+
+# timed: plain bpy only
+BARE = r"""
+import json, sys, time
+t0 = time.perf_counter()
+import bpy
+from mathutils import Matrix
+t_import = time.perf_counter() - t0
+scenes, out, samples = json.load(open(sys.argv[1])), sys.argv[2], int(sys.argv[3])
+load_s = render_s = 0.0
+n = 0
+for k, s in enumerate(scenes):
     t = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import bpy"], check=True, capture_output=True)
-    start_s = time.perf_counter() - t
-    with tempfile.TemporaryDirectory() as d:
-        d = Path(d)
-        preset = (REPO / "scenes" / "volume.toml").read_text()
-        preset = preset.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
-        (d / "bench.toml").write_text(preset)
-        (d / "job.toml").write_text(f"""
+    bpy.ops.wm.open_mainfile(filepath=s["blend"])
+    sc = bpy.context.scene
+    vl = sc.view_layers[0]
+    vl.use_pass_z = False
+    vl.use_pass_object_index = False
+    sc.cycles.use_adaptive_sampling = False
+    sc.cycles.samples = samples
+    st = sc.render.image_settings
+    st.media_type = "IMAGE"
+    st.file_format = "PNG"
+    st.color_depth = "8"
+    load_s += time.perf_counter() - t
+    for i, v in enumerate(s["views"]):
+        sc.camera.matrix_world = Matrix(v["matrix_world"])
+        sc.cycles.seed = v["seed"]
+        sc.render.filepath = f"{out}/{k:03d}_{i:03d}.png"
+        t = time.perf_counter()
+        bpy.ops.render.render(write_still=True)
+        render_s += time.perf_counter() - t
+        n += 1
+print("BENCH_JSON " + json.dumps({"images": n, "import_s": t_import, "load_s": load_s, "render_s": render_s,
+                                  "passes": [p for p in ("use_pass_z", "use_pass_object_index", "use_pass_normal")
+                                             if getattr(vl, p)], "adaptive": sc.cycles.use_adaptive_sampling,
+                                  "samples": sc.cycles.samples}))
+"""
+
+
+def _child(code: str, *args) -> tuple[float, dict]:
+    """Run ``code`` in a fresh interpreter; -> (wall s including process start, its BENCH_JSON record)."""
+    t = time.perf_counter()
+    p = subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, cwd=REPO)
+    wall = time.perf_counter() - t
+    if p.returncode != 0:
+        sys.exit(f"bench/render.py: child process failed:\n{p.stderr[-2000:]}")
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith(TAG)]
+    return wall, (json.loads(lines[-1][len(TAG):]) if lines else {})
+
+
+def _same_images(png_dir: Path, data: Path, scenes: int) -> dict:
+    """Proof that both sides rendered the same scene: the bare PNG against hwangmod's RGB (JPEG q95 in
+    train_pbr, so not bit-equal) -> mean |difference| (8-bit levels) and the fraction of pixels off by > 16."""
+    import cv2
+    import numpy as np
+
+    from hwangmod.bop.layout import DatasetLayout
+
+    diffs, jpeg_only = [], []
+    for png in sorted(png_dir.glob("*.png")):
+        k, i = map(int, png.stem.split("_"))
+        ours = cv2.imread(str(DatasetLayout(data).scene("train_pbr", k).rgb(i)), cv2.IMREAD_COLOR).astype(int)
+        bare = cv2.imread(str(png), cv2.IMREAD_COLOR)
+        diffs.append(np.abs(bare.astype(int) - ours).max(axis=2))
+        jpg = cv2.imdecode(cv2.imencode(".jpg", bare, [cv2.IMWRITE_JPEG_QUALITY, 95])[1], cv2.IMREAD_COLOR)
+        jpeg_only.append(np.abs(bare.astype(int) - jpg).max(axis=2))
+    dd = np.stack(diffs)
+    return {"mean_abs_levels": float(dd.mean()), "frac_over_16": float((dd > 16).mean()), "images": len(diffs),
+            "jpeg_q95_alone_mean_abs_levels": float(np.stack(jpeg_only).mean())}
+
+
+def _job(d: Path, a) -> Path:
+    preset = (REPO / "scenes" / "volume.toml").read_text()
+    preset = preset.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
+    (d / "bench.toml").write_text(preset)
+    (d / "job.toml").write_text(f"""
 [job]
 scenes = {a.scenes}
 seed = 3
@@ -44,19 +160,77 @@ occluders = "{REPO / 'meshes/occluders'}"
 width = {a.width}
 height = {a.height}
 samples = {a.samples}
+adaptive_threshold = 0.0
 """)
-        from hwangmod.farm.runner import render_job
+    return d / "job.toml"
 
-        t = time.perf_counter()
-        s = render_job(d / "job.toml", progress=False)
-        wall = time.perf_counter() - t
-    n = s.images
-    st = dict(s.stages)
-    rows = [{"stage": "process start + import bpy", "total_s": start_s, "per_image_s": start_s / n}]
-    for k in ("sample", "build", "render", "annotate+write", "finalize"):
-        rows.append({"stage": k, "total_s": st.get(k, 0.0), "per_image_s": st.get(k, 0.0) / n})
-    rows.append({"stage": "wall (in process)", "total_s": wall, "per_image_s": wall / n})
-    rows.append({"stage": f"images/hour ({a.width}x{a.height}, {a.samples} spp)", "total_s": 3600 * n / wall,
-                 "per_image_s": 0.0})
-    rows.append({"stage": "wall / bare Cycles", "total_s": wall / st["render"], "per_image_s": 0.0})
-    report("render", rows)
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--scenes", type=int, default=2)
+    ap.add_argument("--samples", type=int, default=32)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    a = ap.parse_args()
+    hw_runs, bare_runs = [], []
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        job = _job(d, a)
+        blends = d / "blend"
+        for r in range(a.runs):
+            order = ("hw", "bare") if r % 2 == 0 else ("bare", "hw")
+            if r == 0:  # the bare side needs the .blend files, exported from the first hwangmod output
+                order = ("hw", "bare")
+            for side in order:
+                if side == "hw":
+                    wall, rec = _child(HWANGMOD, job, d / f"out{r}")
+                    hw_runs.append({"wall_s": wall, **rec})
+                    if not blends.exists():
+                        blends.mkdir()
+                        _child(EXPORT, job, d / f"out{r}", blends)
+                else:
+                    (d / f"png{r}").mkdir()
+                    wall, rec = _child(BARE, blends / "scenes.json", d / f"png{r}", a.samples)
+                    assert not rec["passes"] and not rec["adaptive"] and rec["samples"] == a.samples, rec
+                    rec["rgb_diff"] = _same_images(d / f"png{r}", d / "out0", a.scenes)
+                    bare_runs.append({"wall_s": wall, **rec})
+            print(f"run {r + 1}/{a.runs}: hwangmod {hw_runs[-1]['wall_s']:.1f} s, bare {bare_runs[-1]['wall_s']:.1f} s",
+                  file=sys.stderr)
+    n = hw_runs[0]["images"]
+    assert all(x["images"] == n for x in hw_runs + bare_runs), "both sides must render the same images"
+    rows = []
+
+    def row(side, stage, values, per_image=True):
+        s = spread(values)
+        rows.append({"side": side, "stage": stage, "runs": s["runs"], "min_s": s["min"], "median_s": s["median"],
+                     "max_s": s["max"], "median_per_image_s": s["median"] / n if per_image else ""})
+
+    stages = ("sample", "build", "render", "annotate+write", "finalize")
+    row("hwangmod", "process start + imports + renderer init",
+        [x["wall_s"] - sum(x["stages"].get(k, 0.0) for k in stages) for x in hw_runs])
+    labels = {"render": "Cycles render (depth + index passes, EXR write + decode)"}
+    for k in stages:
+        row("hwangmod", labels.get(k, k), [x["stages"].get(k, 0.0) for x in hw_runs])
+    row("hwangmod", "wall (process incl. start)", [x["wall_s"] for x in hw_runs])
+    row("bare", "process start + import bpy", [x["wall_s"] - x["load_s"] - x["render_s"] for x in bare_runs])
+    row("bare", "open .blend + set passes/output", [x["load_s"] for x in bare_runs])
+    row("bare", "Cycles render (Combined only, PNG write)", [x["render_s"] for x in bare_runs])
+    row("bare", "wall (process incl. start)", [x["wall_s"] for x in bare_runs])
+    row("ratio", "hwangmod wall / bare wall", [h["wall_s"] / b["wall_s"] for h, b in zip(hw_runs, bare_runs)], False)
+    row("ratio", "hwangmod render stage / bare render", [h["stages"]["render"] / b["render_s"]
+                                                        for h, b in zip(hw_runs, bare_runs)], False)
+    row("rate", f"hwangmod images/hour ({a.width}x{a.height}, {a.samples} spp, adaptive off)",
+        [3600 * n / x["wall_s"] for x in hw_runs], False)
+    diff = [b["rgb_diff"] for b in bare_runs]
+    print(f"same scene check (bare PNG vs hwangmod RGB JPEG, {diff[0]['images']} images per run): mean |diff| "
+          f"{min(x['mean_abs_levels'] for x in diff):.2f}-{max(x['mean_abs_levels'] for x in diff):.2f} levels, "
+          f"pixels off by > 16 levels: {max(x['frac_over_16'] for x in diff):.2%} at most; JPEG q95 of the bare PNG "
+          f"alone: {max(x['jpeg_q95_alone_mean_abs_levels'] for x in diff):.2f} levels")
+    report("render", rows, meta={"images_per_run": n, "samples": a.samples, "adaptive_sampling": False,
+                                 "width": a.width, "height": a.height, "hwangmod_runs": hw_runs,
+                                 "bare_runs": bare_runs})
+
+
+if __name__ == "__main__":
+    main()

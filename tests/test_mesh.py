@@ -105,6 +105,48 @@ def test_prepare_real_scanned_bunny_and_texture(tmp_path):
     assert set(load_models_info(tmp_path / "models" / "models_info.json")) == {3, 4}
 
 
+@pytest.fixture(scope="module")
+def range_scan(tmp_path_factory):
+    """face000.ply from the pymeshlab wheel: one range map of a real face scan (mm, 166k faces, many pieces,
+    holes, open at the back as a single view is), prepared to a 5k-face model."""
+    src = SAMPLES / "rangemaps" / "face000.ply"
+    d = tmp_path_factory.mktemp("face")
+    rep = prepare(src, obj_id=5, out_dir=d / "models", target_faces=5000, symmetric_z=False)
+    raw = trimesh.load(src, force="mesh", process=False)
+    model = trimesh.load(d / "models" / "obj_000005.ply", force="mesh", process=False)
+    return rep, raw, model, load_models_info(d / "models" / "models_info.json")[5]
+
+
+def test_prepare_real_range_scan(range_scan):
+    rep, raw, model, info = range_scan
+    assert (rep.faces_before, rep.vertices_before) == (len(raw.faces), len(raw.vertices))
+    # units: a face is 13-19 cm across, which only mm makes a plausible size: auto-detected, kept x1
+    assert rep.units == "mm" and rep.units_auto and rep.scale_to_mm == 1
+    # triangles only, within the budget (trimesh reads the file, not hwangmod's reader)
+    assert model.faces.shape[1] == 3 and len(model.faces) <= 5000 and len(model.faces) == rep.faces_after
+    # the scan is open at the back: every other hole is closed, its rim stays; trimesh counts the loops
+    raw_pieces = _welded(raw).split(only_watertight=False)
+    raw_main = max(raw_pieces, key=lambda p: len(p.faces))
+    assert len(raw_pieces) > 10 and len(raw_main.outline().entities) > 10  # really a messy scan
+    welded = _welded(model)
+    assert welded.is_watertight == rep.watertight is False
+    assert len(welded.outline().entities) == 1
+    # diameter: brute force over the model's vertices (the BOP definition), and against the scan's main
+    # piece in the scan's own unit (mm): decimation may only shave a little off
+    v = np.asarray(model.vertices)
+    assert info["diameter"] == pytest.approx(pdist(v).max(), abs=1e-3)  # the PLY holds float32 (mm)
+    assert info["diameter"] == pytest.approx(pdist(np.asarray(raw_main.convex_hull.vertices)).max(), rel=0.01)
+    assert np.abs((v.min(0) + v.max(0)) / 2).max() < 1e-3  # origin at the bbox centre
+    assert "symmetries_continuous" not in info
+
+
+@pytest.mark.xfail(strict=True, reason="known: decimation of this open scan splits off small closed pieces "
+                   "(4 tetrahedra and a 188-face piece) that prepare does not remove again")
+def test_prepare_real_range_scan_leaves_one_piece(range_scan):
+    _, _, model, _ = range_scan
+    assert len(_welded(model).split(only_watertight=False)) == 1
+
+
 def test_units_explicit_and_ngon_ascii(tmp_path):
     # ASCII PLY with quads, in cm: a 7 cm cube
     v = np.array([[x, y, z] for x in (0, 7) for y in (0, 7) for z in (0, 7)], float)

@@ -1,12 +1,17 @@
-"""A straightforward SORT: one Kalman filter object per track, as the original code (with filterpy) does.
+"""SORT as the published code (abewley/sort) writes it: one filterpy Kalman object per track, and upstream's
+vectorised ``iou_batch``.
 
 Kept as the executable specification: tests require :class:`hwangmod.track.sort.Sort` to give the same
-tracks on random sequences, and bench/track.py measures both in the same run. Not for production use.
+tracks on random sequences, and bench/track.py runs both on the same frames with the same repeats. Not for
+production use.
 
-It deliberately shares no code with the production path: its IoU (:func:`_iou`, a pure-Python double loop
-as in the published SORT) is not :func:`hwangmod.boxes.iou_matrix`, and its Kalman filter is filterpy's
-7x7 form, so a bug in the shared box code or the block-diagonal filter cannot hide in both. Boxes are
-[x1, y1, x2, y2] px. Imports numpy and scipy only.
+It deliberately shares no code with the production path: its IoU (:func:`iou_batch`, upstream's
+broadcasting form, no input normalisation) is not :func:`hwangmod.boxes.iou_matrix`, and its Kalman filter
+is filterpy's full 7x7 form, so a bug in the shared box code or the block-diagonal filter cannot hide in
+both. It is as fast as the published code: the same numpy calls per track and per frame (its
+:class:`KalmanFilter` is filterpy's arithmetic without filterpy's bookkeeping copies; ``ReferenceSort(kalman=
+filterpy.kalman.KalmanFilter)`` runs upstream's exact filter objects where filterpy is installed).
+Boxes are [x1, y1, x2, y2] px. Imports numpy and scipy only.
 """
 
 from __future__ import annotations
@@ -56,8 +61,8 @@ def _box(x):
 class KalmanBoxTracker:
     count = 0
 
-    def __init__(self, bbox):
-        kf = KalmanFilter(7, 4)
+    def __init__(self, bbox, kalman=KalmanFilter):
+        kf = kalman(7, 4)
         kf.F = np.array([[1, 0, 0, 0, 1, 0, 0], [0, 1, 0, 0, 0, 1, 0], [0, 0, 1, 0, 0, 0, 1], [0, 0, 0, 1, 0, 0, 0],
                          [0, 0, 0, 0, 1, 0, 0], [0, 0, 0, 0, 0, 1, 0], [0, 0, 0, 0, 0, 0, 1]], float)
         kf.H = np.array([[1, 0, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0, 0], [0, 0, 1, 0, 0, 0, 0], [0, 0, 0, 1, 0, 0, 0]], float)
@@ -95,21 +100,26 @@ class KalmanBoxTracker:
         return _box(self.kf.x)
 
 
-def _iou(bb_test, bb_gt):
-    out = np.zeros((len(bb_test), len(bb_gt)))
-    for i, a in enumerate(bb_test):
-        for j, b in enumerate(bb_gt):
-            w = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-            h = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-            inter = w * h
-            out[i, j] = inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
-    return out
+def iou_batch(bb_test, bb_gt):
+    """IoU of every box in ``bb_test`` (N,4) with every box in ``bb_gt`` (M,4) -> (N, M), as upstream's
+    ``iou_batch`` (broadcasting over the two sets; boxes [x1, y1, x2, y2], continuous coordinates, no +1)."""
+    bb_gt = np.expand_dims(bb_gt, 0)
+    bb_test = np.expand_dims(bb_test, 1)
+    xx1 = np.maximum(bb_test[..., 0], bb_gt[..., 0])
+    yy1 = np.maximum(bb_test[..., 1], bb_gt[..., 1])
+    xx2 = np.minimum(bb_test[..., 2], bb_gt[..., 2])
+    yy2 = np.minimum(bb_test[..., 3], bb_gt[..., 3])
+    w = np.maximum(0.0, xx2 - xx1)
+    h = np.maximum(0.0, yy2 - yy1)
+    wh = w * h
+    return wh / ((bb_test[..., 2] - bb_test[..., 0]) * (bb_test[..., 3] - bb_test[..., 1])
+                 + (bb_gt[..., 2] - bb_gt[..., 0]) * (bb_gt[..., 3] - bb_gt[..., 1]) - wh)
 
 
 def associate(dets, trks, thr):
     if len(trks) == 0:
         return np.empty((0, 2), int), np.arange(len(dets)), np.empty((0,), int)
-    iou = _iou(dets, trks)
+    iou = iou_batch(dets, trks)
     if min(iou.shape) > 0:
         a = (iou > thr).astype(np.int32)
         if a.sum(1).max() == 1 and a.sum(0).max() == 1:
@@ -132,8 +142,12 @@ def associate(dets, trks, thr):
 
 
 class ReferenceSort:
-    def __init__(self, max_age=1, min_hits=3, iou_threshold=0.3):
+    """Upstream's ``Sort``; ``kalman`` is the filter class (this module's :class:`KalmanFilter`, or
+    filterpy's ``KalmanFilter``, which has the same constructor and attributes)."""
+
+    def __init__(self, max_age=1, min_hits=3, iou_threshold=0.3, kalman=KalmanFilter):
         self.max_age, self.min_hits, self.iou_threshold = max_age, min_hits, iou_threshold
+        self.kalman = kalman
         self.trackers = []
         self.frame_count = 0
         KalmanBoxTracker.count = 0
@@ -155,7 +169,7 @@ class ReferenceSort:
         for m in matched:
             self.trackers[m[1]].update(dets[m[0]])
         for i in um_d:
-            self.trackers.append(KalmanBoxTracker(dets[i]))
+            self.trackers.append(KalmanBoxTracker(dets[i], self.kalman))
         ret = []
         i = len(self.trackers)
         for trk in reversed(self.trackers):
