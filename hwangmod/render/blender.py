@@ -17,6 +17,7 @@ import numpy as np
 from hwangmod.errors import require
 from hwangmod.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
 from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
+from hwangmod.render import materials, world
 from hwangmod.render.exr import read_passes
 from hwangmod.scene.spec import SceneSpec, View
 
@@ -123,99 +124,6 @@ class BlenderRenderer:
         ob.active_material = material
         return ob
 
-    # ------------------------------------------------------------------ materials
-    def _nodes(self, name):
-        mat = self.bpy.data.materials.new(name)
-        mat.use_nodes = True
-        nt = mat.node_tree
-        for n in list(nt.nodes):
-            nt.nodes.remove(n)
-        out = nt.nodes.new("ShaderNodeOutputMaterial")
-        return mat, nt, out
-
-    def _peel(self, name, app):
-        mat, nt, out = self._nodes(name)
-        attr = nt.nodes.new("ShaderNodeVertexColor")
-        attr.layer_name = "Col"
-        hsv = nt.nodes.new("ShaderNodeHueSaturation")
-        hsv.inputs["Hue"].default_value = 0.5 + app["hue_shift"]
-        hsv.inputs["Value"].default_value = app["value_scale"]
-        bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf.inputs["Roughness"].default_value = app["roughness"]
-        noise = nt.nodes.new("ShaderNodeTexNoise")
-        noise.inputs["Scale"].default_value = 900.0
-        bump = nt.nodes.new("ShaderNodeBump")
-        bump.inputs["Strength"].default_value = app["bump"]
-        bump.inputs["Distance"].default_value = 0.0004
-        nt.links.new(attr.outputs["Color"], hsv.inputs["Color"])
-        nt.links.new(hsv.outputs["Color"], bsdf.inputs["Base Color"])
-        nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
-        nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
-        nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-        return mat
-
-    def _leaf(self, name):
-        mat, nt, out = self._nodes(name)
-        attr = nt.nodes.new("ShaderNodeVertexColor")
-        attr.layer_name = "Col"
-        bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf.inputs["Roughness"].default_value = 0.45
-        tr = nt.nodes.new("ShaderNodeBsdfTranslucent")
-        mix = nt.nodes.new("ShaderNodeMixShader")
-        mix.inputs["Fac"].default_value = 0.25
-        nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
-        nt.links.new(attr.outputs["Color"], tr.inputs["Color"])
-        nt.links.new(bsdf.outputs["BSDF"], mix.inputs[1])
-        nt.links.new(tr.outputs["BSDF"], mix.inputs[2])
-        nt.links.new(mix.outputs["Shader"], out.inputs["Surface"])
-        return mat
-
-    def _plain(self, name, roughness=0.7):
-        mat, nt, out = self._nodes(name)
-        attr = nt.nodes.new("ShaderNodeVertexColor")
-        attr.layer_name = "Col"
-        bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-        bsdf.inputs["Roughness"].default_value = roughness
-        nt.links.new(attr.outputs["Color"], bsdf.inputs["Base Color"])
-        nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
-        return mat
-
-    def _background(self, bg):
-        mat, nt, out = self._nodes("background")
-        pal = {"foliage": ([0.05, 0.16, 0.03], [0.22, 0.3, 0.08]), "soil": ([0.16, 0.1, 0.05], [0.35, 0.27, 0.17])}
-        a, b = pal.get(bg["kind"], pal["foliage"])
-        ca = np.clip(np.asarray(a) * (0.6 + 0.8 * np.asarray(bg["color_a"])), 0, 1)
-        cb = np.clip(np.asarray(b) * (0.6 + 0.8 * np.asarray(bg["color_b"])), 0, 1)
-        emit = nt.nodes.new("ShaderNodeEmission")
-        emit.inputs["Strength"].default_value = 1.0
-        if bg.get("image"):
-            tex = nt.nodes.new("ShaderNodeTexImage")
-            tex.image = self.bpy.data.images.load(bg["image"])
-            nt.links.new(tex.outputs["Color"], emit.inputs["Color"])
-        else:
-            noise = nt.nodes.new("ShaderNodeTexVoronoi") if bg["kind"] == "foliage" else nt.nodes.new("ShaderNodeTexNoise")
-            noise.inputs["Scale"].default_value = bg["noise_scale"]
-            ramp = nt.nodes.new("ShaderNodeValToRGB")
-            ramp.color_ramp.elements[0].color = (*ca, 1.0)
-            ramp.color_ramp.elements[1].color = (*cb, 1.0)
-            out_name = "Distance" if bg["kind"] == "foliage" else "Fac"
-            nt.links.new(noise.outputs[out_name], ramp.inputs["Fac"])
-            nt.links.new(ramp.outputs["Color"], emit.inputs["Color"])
-        nt.links.new(emit.outputs["Emission"], out.inputs["Surface"])
-        return mat
-
-    def _world(self, lights, bg):
-        bpy = self.bpy
-        w = bpy.data.worlds.new("world")
-        bpy.context.scene.world = w
-        w.use_nodes = True
-        nt = w.node_tree
-        back = nt.nodes.get("Background") or nt.nodes.new("ShaderNodeBackground")
-        back.inputs["Color"].default_value = (0.45, 0.62, 0.9, 1.0)
-        back.inputs["Strength"].default_value = lights["sky_strength"]
-        out = nt.nodes.get("World Output") or nt.nodes.new("ShaderNodeOutputWorld")
-        nt.links.new(back.outputs["Background"], out.inputs["Surface"])
-
     # ------------------------------------------------------------------ build + render
     def build(self, spec: SceneSpec, assets) -> None:
         bpy = self.bpy
@@ -223,15 +131,16 @@ class BlenderRenderer:
         for i, f in enumerate(spec["fruits"]):
             shape = assets.models[f["obj_id"]]
             me = self._mesh(shape.name, shape.mesh)
-            self._object(f"fruit_{i:03d}", me, _matrix(f["R"], f["t"]), fruit_index(i), self._peel(f"peel_{i}", f["appearance"]))
-        leaf_mat, bark_mat = self._leaf("leaf"), self._plain("bark", 0.8)
+            self._object(f"fruit_{i:03d}", me, _matrix(f["R"], f["t"]), fruit_index(i),
+                         materials.peel(bpy, f"peel_{i}", f["appearance"]))
+        leaf_mat, bark_mat = materials.leaf(bpy, "leaf"), materials.plain(bpy, "bark", 0.8)
         for j, o in enumerate(spec["occluders"]):
             shape = assets.occluder(o["kind"], o["mesh"])
             me = self._mesh(f"{o['kind']}_{o['mesh']}", shape.mesh)
             mat = leaf_mat if o["kind"] == "leaf" else bark_mat
             self._object(f"{o['kind']}_{j:03d}", me, _matrix(o["R"], o["t"], o["scale"]), OCCLUDER_ID0 + j, mat)
         bg = spec["background"]
-        self._world(spec["lights"], bg)
+        world.world(bpy, spec["lights"], bg)
         if bg["kind"] != "sky":
             import trimesh
 
@@ -240,28 +149,9 @@ class BlenderRenderer:
             ico = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
             dome = MeshData(np.asarray(ico.vertices) * bg["radius_mm"], np.asarray(ico.faces), None)
             me = self._mesh("dome", dome, flip=True)
-            ob = self._object("dome", me, _matrix(np.eye(3), bg["centre"]), DOME_ID, self._background(bg))
+            ob = self._object("dome", me, _matrix(np.eye(3), bg["centre"]), DOME_ID, materials.background(bpy, bg))
             ob.visible_shadow = False
-        sun = spec["lights"]["sun"]
-        ld = bpy.data.lights.new("sun", type="SUN")
-        ld.energy = sun["strength"]
-        ld.color = sun["color"]
-        ld.angle = np.radians(0.53)
-        ob = bpy.data.objects.new("sun", ld)
-        sc.collection.objects.link(ob)
-        el, az = np.radians(sun["elevation_deg"]), np.radians(sun["azimuth_deg"])
-        z = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])  # towards the sun
-        x = np.cross([0, 0, 1.0], z) if abs(z[2]) < 0.999 else np.array([1.0, 0, 0])
-        x /= np.linalg.norm(x)
-        ob.matrix_world = _matrix(np.stack([x, np.cross(z, x), z], 1), [0, 0, 0])
-        for k, p in enumerate(spec["lights"]["points"]):
-            lp = bpy.data.lights.new(f"point_{k}", type="POINT")
-            lp.energy = p["strength_w"]
-            lp.color = p["color"]
-            lp.shadow_soft_size = 0.05
-            obp = bpy.data.objects.new(f"point_{k}", lp)
-            sc.collection.objects.link(obp)
-            obp.matrix_world = _matrix(np.eye(3), p["t"])
+        world.lamps(bpy, spec["lights"], _matrix)
         cam = bpy.data.cameras.new("camera")
         im = spec["image"]
         p = blender_camera_params(im["K"], im["width"], im["height"])

@@ -16,11 +16,13 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.bop.layout import model_name
-from hwangmod.classes import NAME_TO_OBJ_ID
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import look_at, random_rotation, rot_about, scale_intrinsics, transform
 from hwangmod.raster import rasterize
 from hwangmod.scene.assets import SceneAssets, Shape, shapes_collide
+from hwangmod.scene.draws import count, pick, scene_rng, stream_rng, uniform
+from hwangmod.scene.fruit import FruitKinds
+from hwangmod.scene.lights import sample_lights
 from hwangmod.scene.spec import SPEC_VERSION, SamplingInputs, SceneSpec, posed_meshes
 
 FRUIT_TRIES = 60  # poses tried per fruit before it is left out
@@ -34,29 +36,14 @@ BRANCH_MARGIN_MM = 1.0  # extra branches keep this clearance from everything pla
 LEAF_MARGIN_MM = 0.5  # leaves keep this clearance from fruit and branches (not from other leaves)
 LEAF_ANCHOR_FRACTION = (0.25, 0.7)  # a "between" leaf sits this fraction of the way from a fruit to a camera
 LEAF_LENS_CLEARANCE_MM = 90.0  # ... but no closer than this to the camera centre
-BUMP_STRENGTH = (0.05, 0.3)  # peel bump strength range
 VIEW_AT_FRUIT_P = 0.5  # probability that a view looks at one fruit (else at the centroid)
 VISIBILITY_DOWNSCALE = 4  # the visible-fruit check renders at 1/4 of the image size (1/16 of the pixels)
 LENS_CLEARANCE_MM = 60.0  # no surface closer than this to a camera centre
 LENS_SPHERE_SLACK_MM = 20.0  # occluders whose bounding sphere is this close to the eye are tested per vertex
-POINT_LIGHT_DIST_MM = (400, 900)  # point lights: distance from the centroid
-POINT_LIGHT_TEMP_K = (3000, 6500)  # point lights: colour temperature
 DOME_MARGIN_MM = 250.0  # the background dome lies at least this far beyond the farthest camera
 NOISE_SCALE = (2.0, 12.0)  # background texture frequency
 CYCLES_SEED_MAX = 2**31 - 1  # Cycles' seed is an int32
 BACKGROUND_IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
-
-
-def scene_rng(job_seed: int, scene_index: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence(int(job_seed), spawn_key=(int(scene_index),)))
-
-
-def _count(rng, rng_pair) -> int:
-    return int(rng.integers(int(rng_pair[0]), int(rng_pair[1]) + 1))
-
-
-def _u(rng, pair) -> float:
-    return float(rng.uniform(pair[0], pair[1])) if pair[1] > pair[0] else float(pair[0])
 
 
 def _stem_up(rng, tilt_deg: float) -> np.ndarray:
@@ -64,10 +51,6 @@ def _stem_up(rng, tilt_deg: float) -> np.ndarray:
     yaw = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi))
     axis = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0])
     return rot_about(axis, np.radians(rng.uniform(0, tilt_deg))) @ yaw
-
-
-def _pick(rng, items: list):
-    return items[int(rng.integers(len(items)))]
 
 
 class _Placed:
@@ -88,7 +71,7 @@ def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scen
     rng = scene_rng(inputs.seed, scene_index)
     seq = inputs.sequence
     placed = _Placed()
-    fruits, branches = place_fruit(rng, preset, assets, placed, scene_index)
+    fruits, branches = place_fruit(rng, preset, assets, placed, scene_index, inputs.seed)
     centroid = np.mean([f["t"] for f in fruits], axis=0)
     if seq:
         views = trajectory_views(rng, seq, centroid, inputs.views)
@@ -101,7 +84,7 @@ def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scen
         resample_hidden_views(rng, preset, inputs, assets, fruits, occluders, views, centroid, scene_index)
     for v in views:
         v["cycles_seed"] = int(rng.integers(0, CYCLES_SEED_MAX))
-    lights = sample_lights(rng, preset["lights"], centroid)
+    lights = sample_lights(rng, preset["lights"], centroid, stream_rng(inputs.seed, scene_index, "sky"))
     out = {
         "version": SPEC_VERSION,
         "scene_index": int(scene_index),
@@ -122,15 +105,14 @@ def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scen
 # ---------------------------------------------------------------- fruit
 
 
-def place_fruit(rng, preset: dict, assets: SceneAssets, placed: _Placed, scene_index: int) -> tuple[list, list]:
+def place_fruit(rng, preset: dict, assets: SceneAssets, placed: _Placed, scene_index: int,
+                job_seed: int = 0) -> tuple[list, list]:
     """Fruit without interpenetration, by the preset's layout -> (fruits, canopy branches).
 
     volume: uniformly in a cube of ``volume_mm``; single: one fruit at the origin; canopy: clusters hanging
     below a branch each. Fruit are dicts {obj_id, R, t, appearance}; ``placed`` collects their shapes."""
     fr, lay = preset["fruit"], preset["scene"]["layout"]
-    obj_ids = [NAME_TO_OBJ_ID[c] for c in fr["classes"]]
-    weights = np.resize(np.asarray(fr["class_weights"], float), len(obj_ids))
-    weights = weights / weights.sum() if weights.sum() > 0 else np.full(len(obj_ids), 1 / len(obj_ids))
+    kinds = FruitKinds(fr, assets, job_seed, scene_index)
     fruits, branches = [], []
 
     def try_fruit(obj_id, make_pose):
@@ -139,24 +121,24 @@ def place_fruit(rng, preset: dict, assets: SceneAssets, placed: _Placed, scene_i
             R, t = make_pose()
             if not placed.collides(shape, R, t, 1.0, fr["clearance_mm"]):
                 placed.add(shape, R, t, 1.0)
-                fruits.append({"obj_id": int(obj_id), "R": R, "t": t, "appearance": _appearance(rng, fr)})
+                fruits.append({"obj_id": int(obj_id), "R": R, "t": t, "appearance": kinds.appearance(rng, obj_id)})
                 return
 
-    n_fruit = 1 if lay == "single" else max(1, _count(rng, fr["count"]))
+    n_fruit = 1 if lay == "single" else max(1, count(rng, fr["count"]))
     if lay in ("volume", "single"):
         half = 0.0 if lay == "single" else fr["volume_mm"] / 2
         for _ in range(n_fruit):
-            o = int(rng.choice(obj_ids, p=weights))
+            o = kinds.draw_obj_id(rng)
             orient = (lambda: random_rotation(rng)) if fr["orientation"] == "uniform" else (lambda: _stem_up(rng, fr["tilt_deg"]))
             try_fruit(o, lambda: (orient(), rng.uniform(-half, half, 3)))  # noqa: B023 (called at once)
     else:
         cl = preset["clusters"]
-        for _ in range(max(1, _count(rng, cl["count"]))):
+        for _ in range(max(1, count(rng, cl["count"]))):
             c = rng.uniform(-cl["region_mm"] / 2, cl["region_mm"] / 2, 3) * [1, 1, CLUSTER_Z_SQUASH]
             if assets.branches:
                 branches.append(_cluster_branch(rng, preset["branches"], assets, placed, c))
-            for _ in range(max(1, _count(rng, cl["fruit_per_cluster"]))):
-                o = int(rng.choice(obj_ids, p=weights))
+            for _ in range(max(1, count(rng, cl["fruit_per_cluster"]))):
+                o = kinds.draw_obj_id(rng)
                 sp = cl["spread_mm"]
                 try_fruit(o, lambda: (_stem_up(rng, fr["tilt_deg"]),  # noqa: B023
                                       c + rng.normal(0, sp / 4, 3) * [1, 1, CLUSTER_FRUIT_Z_SQUASH]  # noqa: B023
@@ -168,21 +150,12 @@ def place_fruit(rng, preset: dict, assets: SceneAssets, placed: _Placed, scene_i
 
 def _cluster_branch(rng, br: dict, assets: SceneAssets, placed: _Placed, c) -> dict:
     """A roughly horizontal branch passing just above cluster centre ``c`` (placed without a collision test)."""
-    b = _pick(rng, assets.branches)
+    b = pick(rng, assets.branches)
     Rb = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ rot_about([1, 0, 0], np.radians(rng.uniform(*CLUSTER_BRANCH_TILT_DEG)))
-    sb = _u(rng, br["scale"])
+    sb = uniform(rng, br["scale"])
     tb = c + [0, 0, CLUSTER_BRANCH_ABOVE_MM] - Rb @ [0, 0, b.mesh.vertices[:, 2].max() * sb / 2]
     placed.add(b, Rb, tb, sb)
     return _occluder("branch", b, Rb, tb, sb)
-
-
-def _appearance(rng, fr) -> dict:
-    return {
-        "hue_shift": float(rng.uniform(-fr["hue_jitter"], fr["hue_jitter"])),
-        "value_scale": float(1.0 + rng.uniform(-fr["value_jitter"], fr["value_jitter"])),
-        "roughness": _u(rng, fr["roughness"]),
-        "bump": float(rng.uniform(*BUMP_STRENGTH)),
-    }
 
 
 # ---------------------------------------------------------------- occluders
@@ -197,10 +170,10 @@ def place_branches(rng, preset: dict, assets: SceneAssets, placed: _Placed, cent
     out = []
     if not assets.branches:
         return out
-    for _ in range(_count(rng, preset["branches"]["count"])):
-        b = _pick(rng, assets.branches)
+    for _ in range(count(rng, preset["branches"]["count"])):
+        b = pick(rng, assets.branches)
         for _ in range(OCCLUDER_TRIES):
-            Rb, sb = random_rotation(rng), _u(rng, preset["branches"]["scale"])
+            Rb, sb = random_rotation(rng), uniform(rng, preset["branches"]["scale"])
             tb = centroid + rng.uniform(-1, 1, 3) * preset["leaves"]["region_mm"] / 2
             if not placed.collides(b, Rb, tb, sb, BRANCH_MARGIN_MM):
                 placed.add(b, Rb, tb, sb)
@@ -212,14 +185,14 @@ def place_branches(rng, preset: dict, assets: SceneAssets, placed: _Placed, cent
 def place_leaves(rng, lv: dict, assets: SceneAssets, placed: _Placed, fruits, views, centroid) -> list[dict]:
     """Leaves around the centroid; a ``between_fraction`` of them on the line from a fruit to a camera."""
     leaves = []
-    for _ in range(_count(rng, lv["count"])):
-        shape = _pick(rng, assets.leaves)
+    for _ in range(count(rng, lv["count"])):
+        shape = pick(rng, assets.leaves)
         between = rng.random() < lv["between_fraction"]
         for _ in range(OCCLUDER_TRIES):
-            R, s = random_rotation(rng), _u(rng, lv["scale"])
+            R, s = random_rotation(rng), uniform(rng, lv["scale"])
             if between:
-                v = _pick(rng, views)
-                f = _pick(rng, fruits)["t"]
+                v = pick(rng, views)
+                f = pick(rng, fruits)["t"]
                 eye = -v["R_w2c"].T @ v["t_w2c"]
                 a = rng.uniform(*LEAF_ANCHOR_FRACTION)
                 anchor = f + a * (eye - f)
@@ -267,10 +240,10 @@ def trajectory_views(rng, seq: dict, centroid, n: int) -> list[dict]:
 
 def _sample_view(rng, preset, fruits, centroid) -> dict:
     cam = preset["camera"]
-    target = _pick(rng, fruits)["t"] if rng.random() < VIEW_AT_FRUIT_P else centroid
+    target = pick(rng, fruits)["t"] if rng.random() < VIEW_AT_FRUIT_P else centroid
     target = target + rng.normal(0, cam["look_at_jitter_mm"] / 2, 3)
-    d = _u(rng, cam["distance_mm"])
-    el = np.radians(_u(rng, cam["elevation_deg"]))
+    d = uniform(rng, cam["distance_mm"])
+    el = np.radians(uniform(rng, cam["elevation_deg"]))
     az = rng.uniform(0, 2 * np.pi)
     eye = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     R, t = look_at(eye, target, up=(0, 0, 1), roll_rad=np.radians(rng.uniform(-cam["roll_deg"], cam["roll_deg"])))
@@ -325,32 +298,6 @@ def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = LENS_CLEARAN
 # ---------------------------------------------------------------- lights and background
 
 
-def _kelvin_rgb(k: float) -> list[float]:
-    """Approximate sRGB colour of a black body at k kelvin (Tanner Helland's fit), 0..1."""
-    t = k / 100.0
-    r = 255.0 if t <= 66 else 329.698727446 * (t - 60) ** -0.1332047592
-    g = 99.4708025861 * np.log(t) - 161.1195681661 if t <= 66 else 288.1221695283 * (t - 60) ** -0.0755148492
-    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.5177312231 * np.log(t - 10) - 305.0447927307)
-    return [float(np.clip(c, 0, 255) / 255.0) for c in (r, g, b)]
-
-
-def sample_lights(rng, L: dict, centroid) -> dict:
-    """Sun (elevation, azimuth, strength, temperature), sky strength and point lights around the centroid."""
-    temp = _u(rng, L["sun_temperature_k"])
-    points = []
-    for _ in range(_count(rng, L["point_lights"])):
-        d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
-        points.append({"t": centroid + d * rng.uniform(*POINT_LIGHT_DIST_MM), "strength_w": _u(rng, L["point_strength_w"]),
-                       "color": _kelvin_rgb(rng.uniform(*POINT_LIGHT_TEMP_K))})
-    return {
-        "sun": {"elevation_deg": _u(rng, L["sun_elevation_deg"]), "azimuth_deg": float(rng.uniform(0, 360)),
-                "strength": _u(rng, L["sun_strength"]), "temperature_k": temp, "color": _kelvin_rgb(temp)},
-        "sky_strength": _u(rng, L["sky_strength"]),
-        "points": points,
-    }
-
-
 def sample_background(rng, bg: dict, centroid, views) -> dict:
     """The dome: kind, radius beyond every camera, palette modulation, texture scale, optional image."""
     max_eye = max(np.linalg.norm(-v["R_w2c"].T @ v["t_w2c"] - centroid) for v in views)
@@ -361,9 +308,9 @@ def sample_background(rng, bg: dict, centroid, views) -> dict:
     return {
         "kind": kind,
         "centre": centroid,
-        "radius_mm": max(_u(rng, bg["distance_mm"]), max_eye + DOME_MARGIN_MM),
+        "radius_mm": max(uniform(rng, bg["distance_mm"]), max_eye + DOME_MARGIN_MM),
         "color_a": rng.uniform(0, 1, 3),
         "color_b": rng.uniform(0, 1, 3),
         "noise_scale": float(rng.uniform(*NOISE_SCALE)),
-        "image": _pick(rng, images) if images else "",
+        "image": pick(rng, images) if images else "",
     }
