@@ -41,7 +41,8 @@ SCHEMA = {
         "denoiser": F("choice", "none", choices=("none", "oidn")),
         "light_bounces": F(int, 4, non_negative),
         "threads": F(int, 0, non_negative),
-        "filter_width": F(float, 0.01, positive),
+        "filter_width": F(float, 1.5, positive),  # RGB pixel filter width (px); labels: see render/blender.py
+        "pixel_filter": F("choice", "blackman_harris", choices=("blackman_harris", "gaussian", "box")),
         "depth_scale": F(float, 0.1, positive),
         "jpeg_quality": F(int, 95, positive),
     },

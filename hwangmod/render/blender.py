@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -45,14 +46,56 @@ def _matrix(R, t_mm, scale=1.0):
     return Matrix(M.tolist())
 
 
+RGB, LABELS = "rgb", "labels"
+LABEL_FILTER_WIDTH_PX = 0.01  # Blender's smallest pixel filter: the label render samples at pixel centres
+LABEL_FILTER = "blackman_harris"  # at 0.01 px its first sample is ~1e-5 px off centre (box: 5e-4 px at any width)
+PIXEL_FILTERS = {"blackman_harris": "BLACKMAN_HARRIS", "gaussian": "GAUSSIAN", "box": "BOX"}
+
+
+def needs_label_pass(render_cfg: dict) -> bool:
+    """Whether the RGB filter is wider than the label filter, so labels need their own 1-sample render.
+
+    Cycles writes the depth and object-index passes from each pixel's first sample only, and places that
+    sample at the filter's importance table looked up at 0.5: not exactly the pixel centre, but
+    ~3.6e-4 x filter width px from it (measured with bpy 5.0.1, bench/label_offset.py: (+5.3e-4, -5.3e-4)
+    px in OpenCV (u, v) at 1.5 px; ~1e-5 px at 0.01 px, about the float32 resolution of Cycles' raster
+    coordinates). It is not jittered: every sample count and seed gives the same labels. A mask edge
+    passing within that distance of a pixel centre therefore flips the pixel: rare (1 in 42,160 visible
+    pixels of a canopy render at 1.5 px) but not exact. The offset also depends on the filter type (a box
+    filter's is 5e-4 px at any width), so labels always come from Blackman-Harris at 0.01 px, which is
+    exact to float32; an RGB render with exactly those settings is its own label render."""
+    return (render_cfg.get("filter_width", LABEL_FILTER_WIDTH_PX) > LABEL_FILTER_WIDTH_PX
+            or render_cfg.get("pixel_filter", LABEL_FILTER) != LABEL_FILTER)
+
+
 class BlenderRenderer:
-    """One per process: ``render_scene(spec, assets)`` builds the scene and yields each view's passes."""
+    """One per process: ``build(spec, assets)`` builds a scene, ``render_view(view)`` renders one view.
+
+    RGB uses the job's pixel filter (Blackman-Harris 1.5 px by default: anti-aliased edges). Depth and index
+    come from a second, 1-sample render of the same built scene at LABEL_FILTER_WIDTH_PX (see
+    :func:`needs_label_pass`), so labels do not depend on the RGB filter."""
 
     def __init__(self, render_cfg: dict):
         self.cfg = render_cfg
         self.bpy = _bpy()
         self._mesh_cache: dict[str, object] = {}
         self._tmp = tempfile.TemporaryDirectory(prefix="hwangmod-exr-")
+        self.label_pass = needs_label_pass(render_cfg)
+        self.label_seconds = 0.0  # time spent in label renders so far (the runner reports it as a stage)
+
+    def _settings(self, which: str) -> None:
+        """Switch the built scene between the RGB render (the job's samples, filter, denoiser, bounces) and
+        the label render (1 sample, filter LABEL_FILTER_WIDTH_PX, no denoiser, no bounces)."""
+        sc, cfg = self.bpy.context.scene, self.cfg
+        rgb = which == RGB
+        sc.cycles.samples = cfg["samples"] if rgb else 1
+        sc.cycles.use_adaptive_sampling = rgb and cfg["adaptive_threshold"] > 0
+        if sc.cycles.use_adaptive_sampling:
+            sc.cycles.adaptive_threshold = cfg["adaptive_threshold"]
+        sc.cycles.use_denoising = rgb and cfg["denoiser"] == "oidn"
+        sc.cycles.max_bounces = cfg["light_bounces"] if rgb else 0
+        sc.cycles.filter_width = cfg["filter_width"] if rgb else LABEL_FILTER_WIDTH_PX
+        sc.cycles.pixel_filter_type = PIXEL_FILTERS[cfg.get("pixel_filter", LABEL_FILTER) if rgb else LABEL_FILTER]
 
     # ------------------------------------------------------------------ setup
     def _reset(self):
@@ -63,15 +106,9 @@ class BlenderRenderer:
         cfg = self.cfg
         sc.render.engine = "CYCLES"
         sc.cycles.device = "CPU"
-        sc.cycles.samples = cfg["samples"]
-        sc.cycles.use_adaptive_sampling = cfg["adaptive_threshold"] > 0
-        if cfg["adaptive_threshold"] > 0:
-            sc.cycles.adaptive_threshold = cfg["adaptive_threshold"]
-        sc.cycles.use_denoising = cfg["denoiser"] == "oidn"
         if cfg["denoiser"] == "oidn":
             sc.cycles.denoiser = "OPENIMAGEDENOISE"
-        sc.cycles.max_bounces = cfg["light_bounces"]
-        sc.cycles.filter_width = cfg["filter_width"]
+        self._settings(RGB)
         sc.render.resolution_x, sc.render.resolution_y = cfg["width"], cfg["height"]
         sc.render.resolution_percentage = 100
         sc.render.use_persistent_data = True
@@ -169,16 +206,26 @@ class BlenderRenderer:
         """Render one view -> passes (see :func:`hwangmod.render.exr.read_passes`)."""
         from mathutils import Matrix
 
-        bpy = self.bpy
-        sc = bpy.context.scene
+        sc = self.bpy.context.scene
         M = blender_matrix_world(view["R_w2c"], np.asarray(view["t_w2c"], float))
         M[:3, 3] *= M_PER_MM
         self.cam.matrix_world = Matrix(M.tolist())
         sc.cycles.seed = int(view["cycles_seed"])
-        path = Path(self._tmp.name) / "view.exr"
-        sc.render.filepath = str(path)
+        passes = self._render(RGB)
+        if self.label_pass:  # the labels of a pixel-centre render, the RGB of the filtered one
+            t = time.perf_counter()
+            labels = self._render(LABELS)
+            self.label_seconds += time.perf_counter() - t
+            passes = dict(labels, rgb=passes["rgb"])
+        return passes
+
+    def _render(self, which: str) -> dict:
+        if self.label_pass:
+            self._settings(which)
+        path = Path(self._tmp.name) / f"{which}.exr"
+        self.bpy.context.scene.render.filepath = str(path)
         with _quiet_stdout():
-            bpy.ops.render.render(write_still=True)
+            self.bpy.ops.render.render(write_still=True)
         return read_passes(path)
 
 
