@@ -1,4 +1,12 @@
-"""Benchmark: hwangmod's Cycles render of a job against a BARE Cycles render of the same SceneSpecs.
+"""Benchmarks of hwangmod's Cycles render.
+
+Default: the presets side by side (``--presets volume,orchard``, each scenes/<preset>.toml as shipped, the
+orchard with the sized models), 640x480, 32 spp, adaptive sampling off, ``--scenes`` x 2 views, ``--runs``
+fresh processes per preset (alternating order): s/image per stage (the label render its own stage),
+images/hour, peak RSS; then one process over a ``--memory-scenes`` orchard shard (160x120, 4 spp): RSS
+after every scene. Results: bench/results/render_presets.json.
+
+``--bare``: hwangmod's Cycles render of a job against a BARE Cycles render of the same SceneSpecs.
 
 Scene: the volume preset with 10 fruit and 20 leaves, 640x480, ``--samples`` spp with adaptive sampling
 OFF (``adaptive_threshold = 0``), so both sides trace exactly the job's sample count; denoiser, bounces,
@@ -15,7 +23,7 @@ Per run, each side is one fresh process timed from outside (process start and ``
 
 "wall / bare wall" divides the two process walls of the same run; the sides alternate in order from run
 to run. Every figure is given as min / median / max over ``--runs`` runs (none is best-of-N).
-Run: .venv/bin/python bench/render.py [--runs 3] [--scenes 2] [--samples 32] [--width 640 --height 480]
+Run: .venv/bin/python bench/render.py [--runs 3] [--scenes 2] [--samples 32] [--width 640 --height 480] [--bare]
 """
 
 from __future__ import annotations
@@ -39,7 +47,25 @@ import json, sys, time
 t0 = time.perf_counter()
 from hwangmod.farm.runner import render_job
 s = render_job(sys.argv[1], out=sys.argv[2], progress=False)
-print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), "in_process_s": time.perf_counter() - t0}))
+import resource
+print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), "in_process_s": time.perf_counter() - t0,
+                                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+# one process renders a long shard scene after scene with one renderer: resident memory after each scene
+MEMORY = r"""
+import json, os, sys
+from pathlib import Path
+from hwangmod.farm.job import load_job
+from hwangmod.farm.runner import make_renderer, render_job
+spec = load_job(sys.argv[1], out=sys.argv[2])
+renderer = make_renderer(spec.render)
+page = os.sysconf("SC_PAGE_SIZE") / 2**20
+mem = []
+for k in range(spec.job["scenes"]):
+    render_job(spec, progress=False, scene_indices=[k], renderer=renderer, finalize=False)
+    mem.append(int(Path("/proc/self/statm").read_text().split()[1]) * page)
+print("BENCH_JSON " + json.dumps({"rss_mb": mem}))
 """
 
 # untimed: hwangmod's own renderer builds each saved SceneSpec once; the .blend and the view cameras are saved
@@ -144,25 +170,88 @@ def _same_images(png_dir: Path, data: Path, scenes: int) -> dict:
             "jpeg_q95_alone_mean_abs_levels": float(np.stack(jpeg_only).mean())}
 
 
-def _job(d: Path, a) -> Path:
-    preset = (REPO / "scenes" / "volume.toml").read_text()
-    preset = preset.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
-    (d / "bench.toml").write_text(preset)
-    (d / "job.toml").write_text(f"""
+def _job(d: Path, a, preset: str | None = None, scenes: int | None = None, width=None, height=None, samples=None,
+         name="job") -> Path:
+    """A job of ``preset`` (scenes/<preset>.toml as shipped); without one, the bare comparison's volume variant
+    (10 fruit, 20 leaves). Adaptive sampling off, so every image traces exactly ``samples``."""
+    if preset is None:
+        text = (REPO / "scenes" / "volume.toml").read_text()
+        text = text.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
+        (d / "bench.toml").write_text(text)
+        scene = d / "bench.toml"
+    else:
+        scene = REPO / "scenes" / f"{preset}.toml"
+    models = REPO / ("meshes/models_sizes" if preset == "orchard" and (REPO / "meshes/models_sizes").is_dir()
+                     else "meshes/models")
+    (d / f"{name}.toml").write_text(f"""
 [job]
-scenes = {a.scenes}
+scenes = {scenes or a.scenes}
 seed = 3
-scene = "{d / 'bench.toml'}"
+scene = "{scene}"
 output = "{d / 'out'}"
-models = "{REPO / 'meshes/models'}"
+models = "{models}"
 occluders = "{REPO / 'meshes/occluders'}"
 [render]
-width = {a.width}
-height = {a.height}
-samples = {a.samples}
+width = {width or a.width}
+height = {height or a.height}
+samples = {samples or a.samples}
 adaptive_threshold = 0.0
 """)
-    return d / "job.toml"
+    return d / f"{name}.toml"
+
+
+STAGES = ("sample", "build", "render", "label pass", "effects", "annotate+write", "finalize")
+
+
+def presets_bench(a) -> None:
+    """Each preset's job in fresh processes, alternating presets run by run: s/image, stages, images/hour,
+    peak RSS; then one process over a long orchard shard: RSS after every scene."""
+    names = a.presets.split(",")
+    runs = {p: [] for p in names}
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        jobs = {p: _job(d, a, p, name=p) for p in names}
+        for r in range(a.runs):
+            for p in (names if r % 2 == 0 else names[::-1]):
+                wall, rec = _child(HWANGMOD, jobs[p], d / f"{p}{r}")
+                runs[p].append({"wall_s": wall, **rec})
+                print(f"run {r + 1}/{a.runs} {p}: {wall:.1f} s", file=sys.stderr)
+        mem = None
+        if a.memory_scenes:
+            mjob = _job(d, a, "orchard" if "orchard" in names else names[0], scenes=a.memory_scenes, width=160,
+                        height=120, samples=4, name="memory")
+            mem = _child(MEMORY, mjob, d / "memory-out")[1]["rss_mb"]
+    rows = []
+    for p in names:
+        n = runs[p][0]["images"]
+        other = [x["wall_s"] - sum(x["stages"].get(k, 0.0) for k in STAGES) for x in runs[p]]
+        for stage, values in [("process start + imports + renderer init", other)] + [
+                (k, [x["stages"].get(k, 0.0) for x in runs[p]]) for k in STAGES] + [
+                ("wall (process incl. start)", [x["wall_s"] for x in runs[p]])]:
+            sp = spread([v / n for v in values])
+            rows.append({"preset": p, "stage": stage, "runs": sp["runs"], "min_s_per_image": sp["min"],
+                         "median_s_per_image": sp["median"], "max_s_per_image": sp["max"]})
+        for stage, values in (("images/hour", [3600 * n / x["wall_s"] for x in runs[p]]),
+                              ("peak RSS, MB", [x["peak_rss_mb"] for x in runs[p]])):
+            sp = spread(values)
+            rows.append({"preset": p, "stage": stage, "runs": sp["runs"], "min_s_per_image": sp["min"],
+                         "median_s_per_image": sp["median"], "max_s_per_image": sp["max"]})
+    if len(names) == 2:
+        a0, b0 = (runs[p] for p in names)
+        sp = spread([y["wall_s"] / y["images"] / (x["wall_s"] / x["images"]) for x, y in zip(a0, b0)])
+        rows.append({"preset": f"{names[1]} / {names[0]}", "stage": "wall per image ratio (same run)", "runs": sp["runs"],
+                     "min_s_per_image": sp["min"], "median_s_per_image": sp["median"], "max_s_per_image": sp["max"]})
+    if mem:
+        k = len(mem)
+        half = mem[k // 2:]
+        slope = (half[-1] - half[0]) / max(len(half) - 1, 1)
+        for i in sorted({0, 9, k // 2, k - 1} & set(range(k))):
+            rows.append({"preset": "memory", "stage": f"RSS after scene {i + 1} of {k} (160x120, 4 spp), MB", "runs": 1,
+                         "min_s_per_image": mem[i], "median_s_per_image": mem[i], "max_s_per_image": mem[i]})
+        rows.append({"preset": "memory", "stage": "RSS slope over the second half, MB/scene", "runs": 1,
+                     "min_s_per_image": slope, "median_s_per_image": slope, "max_s_per_image": slope})
+    report("render_presets", rows, meta={"width": a.width, "height": a.height, "samples": a.samples,
+                                         "adaptive_sampling": False, "scenes": a.scenes, "runs": runs, "memory_rss_mb": mem})
 
 
 def main() -> None:
@@ -172,7 +261,13 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=32)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--presets", default="volume,orchard", help="comma-separated scenes/*.toml presets to compare")
+    ap.add_argument("--memory-scenes", type=int, default=50, help="orchard scenes in the memory run (0: skip)")
+    ap.add_argument("--bare", action="store_true", help="instead: hwangmod against a bare Cycles render")
     a = ap.parse_args()
+    if not a.bare:
+        presets_bench(a)
+        return
     hw_runs, bare_runs = [], []
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
