@@ -119,11 +119,12 @@ def load_mask(path, strict: bool = True) -> np.ndarray:
     return im > 0
 
 
-def save_rgb(path, rgb: np.ndarray) -> None:
-    """RGB uint8 (H,W,3) -> .jpg (quality 95) or .png by the file extension."""
+def save_rgb(path, rgb: np.ndarray, jpeg_quality: int | None = None) -> None:
+    """RGB uint8 (H,W,3) -> .jpg (``jpeg_quality``, default 95) or .png by the file extension."""
     path = Path(path)
     bgr = cv2.cvtColor(np.ascontiguousarray(rgb, np.uint8), cv2.COLOR_RGB2BGR)
-    params = [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY] if path.suffix.lower() in (".jpg", ".jpeg") else _PNG
+    q = JPEG_QUALITY if jpeg_quality is None else int(jpeg_quality)
+    params = [cv2.IMWRITE_JPEG_QUALITY, q] if path.suffix.lower() in (".jpg", ".jpeg") else _PNG
     _write(path, bgr, params)
 
 

@@ -42,7 +42,8 @@ class Instance:
 @dataclass
 class View:
     """One image of a scene: RGB (H,W,3) uint8, depth (H,W) mm (0 = invalid), its instances, the world
-    extrinsics (``R_w2c``, ``t_w2c`` mm; None for images without a world frame) and optional noisy depth."""
+    extrinsics (``R_w2c``, ``t_w2c`` mm; None for images without a world frame), optional noisy depth and
+    an optional JPEG quality for the rgb file (None: the writer's default, 95)."""
 
     rgb: np.ndarray
     depth_mm: np.ndarray
@@ -50,6 +51,7 @@ class View:
     R_w2c: np.ndarray | None = None
     t_w2c: np.ndarray | None = None
     depth_noisy_mm: np.ndarray | None = None
+    jpeg_quality: int | None = None
 
 
 def dataset_name(root, default: str) -> str:
@@ -58,9 +60,10 @@ def dataset_name(root, default: str) -> str:
 
 
 def write_image(sl: layout.SceneLayout, im_id: int, rgb, depth_mm, depth_scale: float, instances,
-                depth_noisy_mm=None) -> None:
-    """rgb/, depth/ (+ depth_noisy/), mask/ and mask_visib/ files of one image (depth clipped, not wrapped)."""
-    images.save_rgb(sl.rgb(im_id), rgb)
+                depth_noisy_mm=None, jpeg_quality=None) -> None:
+    """rgb/, depth/ (+ depth_noisy/), mask/ and mask_visib/ files of one image (depth clipped, not wrapped;
+    ``jpeg_quality`` for a JPEG rgb file, None = the default)."""
+    images.save_rgb(sl.rgb(im_id), rgb, jpeg_quality)
     images.save_depth(sl.depth(im_id), depth_mm, depth_scale, warn=False)
     if depth_noisy_mm is not None:
         images.save_depth(sl.depth(im_id, noisy=True), depth_noisy_mm, depth_scale, warn=False)
@@ -97,7 +100,7 @@ def write_scene(scene_dir, split: str, dataset: str, K, depth_scale: float, view
         scene_camera[im_id] = {"cam_K": K, "depth_scale": depth_scale, "cam_R_w2c": v.R_w2c, "cam_t_w2c": v.t_w2c}
         scene_gt[im_id] = [i.gt for i in v.instances]
         scene_info[im_id] = [i.info for i in v.instances]
-        write_image(sl, im_id, v.rgb, v.depth_mm, depth_scale, v.instances, v.depth_noisy_mm)
+        write_image(sl, im_id, v.rgb, v.depth_mm, depth_scale, v.instances, v.depth_noisy_mm, v.jpeg_quality)
         h, w = v.depth_mm.shape
         coco_images.append(coco_image(sl, im_id, w, h, [(i.obj_id, i.mask, i.mask_visib, i.info["visib_fract"])
                                                         for i in v.instances]))

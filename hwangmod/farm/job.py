@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from hwangmod import effects
 from hwangmod.bop.layout import eval_models_beside
 from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
@@ -74,6 +75,9 @@ SCHEMA = {
         "length_mm": F(float, 600.0, positive),  # row: distance driven
         "elevation_deg": F(float, 10.0),
     },
+    # camera effects on the RGB only (sensor noise, exposure, white balance, vignetting, DoF, motion blur,
+    # JPEG quality), every one off by default: see hwangmod/effects.py
+    "effects": effects.SCHEMA,
 }
 
 
@@ -87,6 +91,7 @@ class JobSpec:
     depth_noise: dict
     preset: dict
     sequence: dict = None
+    effects: dict = None
 
     @property
     def out(self) -> Path:
@@ -141,5 +146,6 @@ def load_job(path, out=None, scenes=None, seed=None) -> JobSpec:
             raise SpecError(f"folder {j[k]} does not exist", path, f"job.{k}")
     if not Path(j["scene"]).is_file():
         raise SpecError(f"scene preset {j['scene']} does not exist", path, "job.scene")
+    effects.check_config(d["effects"], path)
     preset = load_preset(j["scene"])
-    return JobSpec(path, j, r, c, d["annotate"], d["depth_noise"], preset, d["sequence"])
+    return JobSpec(path, j, r, c, d["annotate"], d["depth_noise"], preset, d["sequence"], d["effects"])

@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod import effects
 from hwangmod.annotate.masks import DEFAULT_DELTA_MM, annotate_image
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import layout
@@ -43,6 +44,7 @@ from hwangmod.errors import HwangmodError
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.shards import shard_scenes
 from hwangmod.geometry import model_to_camera
+from hwangmod.scene.draws import stream_rng
 
 TMP_PREFIX = ".tmp-"
 STATE_DIR = ".hwangmod"
@@ -276,6 +278,7 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
     t = time.perf_counter()
     renderer.build(scene, assets)
     summ.stages["build"] += time.perf_counter() - t
+    fx_rng = stream_rng(spec.job["seed"], k, "camera_effects") if effects.enabled(spec.effects) else None
     passes = []
     for i, view in enumerate(scene["views"]):
         marker.set(k, "render", i)
@@ -288,6 +291,10 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
             dn = {k2: v for k2, v in spec.depth_noise.items() if k2 != "enabled"}
             p["depth_noisy_mm"] = realsense_d435(p["depth_mm"], spec.camera["fx"],
                                                  np.random.default_rng(view["cycles_seed"]), **dn)
+        if fx_rng is not None:
+            t = time.perf_counter()
+            _apply_camera_effects(spec.effects, fx_rng, scene, i, p)
+            summ.stages["effects"] += time.perf_counter() - t
         passes.append(p)
     marker.set(k, "write")
     t = time.perf_counter()
@@ -307,6 +314,20 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     summ.stages["annotate+write"] += time.perf_counter() - t
+
+
+def _apply_camera_effects(cfg: dict, rng, scene: dict, i: int, p: dict) -> None:
+    """Draw view i's effect parameters (recorded in ``scene["views"][i]["effects"]``), replace the pass's
+    rgb by the processed image and set its JPEG quality. Labels (depth, index) are left as they are."""
+    from hwangmod.render.exr import linear_to_srgb8
+
+    views = scene["views"]
+    params = effects.sample_effects(cfg, rng, sequence=bool(scene.get("sequence")))
+    motion = effects.frame_motion(views, i) if "shutter" in params else None
+    lin = effects.apply_effects(p["rgb_linear"], p["depth_mm"], params, scene["image"]["K"], motion)
+    p["rgb"] = linear_to_srgb8(lin)
+    p["jpeg_quality"] = params.get("jpeg_quality")
+    views[i]["effects"] = params
 
 
 def fruit_poses(fruits, view) -> list[tuple]:
@@ -333,6 +354,8 @@ def _write_scene(tmp: Path, spec: JobSpec, scene: dict, passes: list[dict], asse
 
     j = spec.job
     views = annotate_views(scene, passes, {o: s.mesh for o, s in assets.models.items()}, spec.annotate)
+    for v, p in zip(views, passes):  # camera effects: a per-image JPEG quality
+        v.jpeg_quality = p.get("jpeg_quality")
     write_scene(tmp, j["split"], j["dataset"], scene["image"]["K"], spec.render["depth_scale"], views,
                 sorted(assets.models), spec.annotate["min_visib_fract"])
     sl = layout.SceneLayout(tmp, j["split"])

@@ -28,8 +28,16 @@ def linear_to_srgb8(lin: np.ndarray) -> np.ndarray:
     return np.clip(np.round(srgb * 255.0), 0, 255).astype(np.uint8)
 
 
+def srgb8_to_linear(rgb: np.ndarray) -> np.ndarray:
+    """uint8 sRGB -> linear float32 in 0..1, the inverse of :func:`linear_to_srgb8` on every 8-bit level."""
+    s = np.asarray(rgb, np.float32) / np.float32(255.0)
+    return np.where(s <= 0.04045, s / np.float32(12.92), ((s + np.float32(0.055)) / np.float32(1.055)) ** np.float32(2.4)
+                    ).astype(np.float32)
+
+
 def read_passes(path) -> dict:
-    """-> {"rgb": (H,W,3) uint8 sRGB, "depth_mm": (H,W) float64 (0 = no surface), "index": (H,W) int32}."""
+    """-> {"rgb": (H,W,3) uint8 sRGB, "rgb_linear": (H,W,3) float32 (the Combined pass, linear),
+    "depth_mm": (H,W) float64 (0 = no surface), "index": (H,W) int32}."""
     import OpenEXR
 
     try:
@@ -45,4 +53,4 @@ def read_passes(path) -> dict:
     z = _channel(chans, "Depth.Z", "Depth.V").astype(np.float64)
     idx = _channel(chans, "Object Index.X", "IndexOB.X").astype(np.float64)
     depth_mm = np.where(z < BACKGROUND_DEPTH_M, z * MM_PER_M, 0.0)
-    return {"rgb": linear_to_srgb8(rgb), "depth_mm": depth_mm, "index": np.rint(idx).astype(np.int32)}
+    return {"rgb": linear_to_srgb8(rgb), "rgb_linear": rgb.astype(np.float32), "depth_mm": depth_mm, "index": np.rint(idx).astype(np.int32)}

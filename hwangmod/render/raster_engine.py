@@ -12,6 +12,7 @@ import numpy as np
 
 from hwangmod.index_pass import OCCLUDER_ID0, fruit_index
 from hwangmod.raster import rasterize
+from hwangmod.render.exr import srgb8_to_linear
 from hwangmod.scene.spec import SceneSpec, View, posed_meshes
 
 SKY_RGB = np.array([150, 180, 210], np.uint8)
@@ -51,7 +52,7 @@ class RasterEngine:
             sel = index == mid
             if sel.any():
                 rgb[sel] = np.clip(c[None, :] * shade[sel][:, None], 0, 255).astype(np.uint8)
-        return {"rgb": rgb, "depth_mm": depth, "index": index}
+        return {"rgb": rgb, "rgb_linear": srgb8_to_linear(rgb), "depth_mm": depth, "index": index}
 
 
 def _headlight(depth: np.ndarray, K) -> np.ndarray:

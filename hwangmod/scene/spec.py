@@ -95,11 +95,16 @@ class Background(TypedDict):
 
 
 class View(TypedDict):
-    """One image (im_id order): the camera pose and Cycles' seed for it."""
+    """One image (im_id order): the camera pose, Cycles' seed for it and, when the job has camera effects
+    on, the effect parameters drawn for the image (:func:`hwangmod.effects.sample_effects`: e.g.
+    ``exposure_ev``, ``wb_gains`` [R, G, B], ``vignetting_corner``, ``full_well_e``/``read_noise_e`` (electrons),
+    ``noise_seed``, ``dof`` {focal_length_mm, f_number, focus_mm}, ``shutter`` (fraction of the frame
+    interval), ``jpeg_quality``); written by the runner after rendering, absent when every effect is off."""
 
     R_w2c: np.ndarray  # (3, 3) world -> camera (OpenCV)
     t_w2c: np.ndarray  # (3,) mm
     cycles_seed: int
+    effects: NotRequired[dict]
 
 
 class ImageSpec(TypedDict):
