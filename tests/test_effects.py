@@ -276,3 +276,27 @@ def test_cycles_job_with_every_effect_on_keeps_labels(tmp_path):
             assert a[k] != b[k], k
         elif not k.endswith("scene_spec.json"):
             assert a[k] == b[k], k
+
+
+def test_read_passes_returns_the_linear_combined_pass(tmp_path):
+    """A hand-written multilayer EXR: rgb_linear is the Combined pass as stored, rgb stays its sRGB bytes."""
+    OpenEXR = pytest.importorskip("OpenEXR")
+    from hwangmod.render.exr import linear_to_srgb8, read_passes
+
+    rng = np.random.default_rng(0)
+    ch = {f"ViewLayer.Combined.{c}": rng.random((12, 16), dtype=np.float32) * 1.2 for c in "RGBA"}
+    ch["ViewLayer.Depth.Z"] = np.full((12, 16), 0.5, np.float32)
+    ch["ViewLayer.Object Index.X"] = np.ones((12, 16), np.float32)
+    lin = np.stack([ch[f"ViewLayer.Combined.{c}"] for c in "RGB"], -1)
+    with OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, ch) as f:
+        f.write(str(tmp_path / "v.exr"))
+    p = read_passes(tmp_path / "v.exr")
+    assert p["rgb_linear"].dtype == np.float32 and np.array_equal(p["rgb_linear"], lin)
+    assert np.array_equal(p["rgb"], linear_to_srgb8(lin.astype(np.float64)))
+
+
+def test_raster_engine_linear_rgb_round_trips_to_its_bytes():
+    from hwangmod.render.exr import linear_to_srgb8, srgb8_to_linear
+
+    levels = np.arange(256, dtype=np.uint8).reshape(16, 16, 1).repeat(3, -1)
+    assert np.array_equal(linear_to_srgb8(srgb8_to_linear(levels)), levels)
