@@ -9,9 +9,10 @@ follows the light through the camera:
 1. ``depth_of_field``: thin-lens defocus from the (planar, mm) depth pass. The signed circle of confusion
    diameter in px is ``c(z) = A * (1 - z_f / z)`` with ``A = f * fx / (N * (z_f - f))`` (``f`` focal length
    mm, ``N`` f-number, ``z_f`` focus distance mm, ``fx`` px; the pixel pitch is ``f / fx``), ``c(inf) = A``
-   for pixels without a surface. A layered gather blur: pixels are binned by c in 0.5 px steps, each layer
-   is blurred with a disc of its own diameter (colour normalised by the blurred coverage, so a layer never
-   gathers colour from other layers) and the layers are composited far to near. A sharp foreground
+   for pixels without a surface. A layered gather blur: pixels are binned by c (layer diameters 0.5 px
+   apart, 15 % apart above 3.3 px), each layer is blurred with a disc of its diameter (colour normalised by
+   the blurred coverage, so a layer never gathers colour from other layers; a layer of 1 px or less stays
+   sharp) and the layers are composited far to near. A sharp foreground
    therefore never smears over a blurred background, a blurred foreground does spread over what is behind.
    Defaults are the D435/D435i colour camera (fixed focus): f = 1.88 mm, f/2.0, focused at 500 mm (an
    assumption; Intel does not publish the focus distance). At 640x480 that gives A = 1.16 px: defocus is
@@ -55,7 +56,7 @@ from hwangmod.errors import SpecError
 D435_COLOUR_FOCAL_MM = 1.88
 D435_COLOUR_F_NUMBER = 2.0
 D435_COLOUR_FOCUS_MM = 500.0
-COC_STEP_PX = 0.5  # DoF layer width in circle-of-confusion diameter
+COC_STEP_PX = 0.5  # DoF layers: diameters 0, 0.5, 1, ... px, then 15 % apart
 MAX_COC_PX = 64.0
 MAX_MOTION_SAMPLES = 32
 
@@ -215,29 +216,44 @@ def disc_kernel(diameter: float) -> np.ndarray:
     return k / k.sum()
 
 
+def coc_levels(max_px: float = MAX_COC_PX) -> np.ndarray:
+    """The layer diameters (px) of the DoF blur: 0, then steps of max(COC_STEP_PX, 15 % of the diameter)."""
+    d = [0.0]
+    while d[-1] < max_px:
+        d.append(d[-1] + max(COC_STEP_PX, 0.15 * d[-1]))
+    return np.array(d)
+
+
 def depth_of_field(img: np.ndarray, depth_mm: np.ndarray, fx: float, focal_length_mm: float, f_number: float,
                    focus_mm: float) -> np.ndarray:
-    """Layered gather blur by the thin-lens circle of confusion (see the module docstring)."""
+    """Layered gather blur by the thin-lens circle of confusion (see the module docstring). A layer of
+    diameter <= 1 px is copied as it is; each blurred layer is filtered in its bounding box only."""
     c = coc_px(depth_mm, fx, focal_length_mm, f_number, focus_mm)
-    key = np.rint(c / COC_STEP_PX).astype(np.int32)
+    diam = coc_levels()
+    idx = np.searchsorted((diam[1:] + diam[:-1]) / 2, np.abs(c))  # nearest layer diameter
+    key = np.where(c < 0, -idx, idx).astype(np.int32)
     levels = np.unique(key)
-    if len(levels) == 1 and abs(levels[0]) * COC_STEP_PX < 1.0:
+    if all(diam[abs(lv)] <= 1.0 for lv in levels):
         return img.copy()
+    H, W = key.shape
     out = np.zeros_like(img)
-    for lv in sorted(levels, key=lambda v: -v):  # far (large positive c) to near (large negative c)
-        m = (key == lv).astype(np.float32)
-        d = abs(int(lv)) * COC_STEP_PX
-        if d < 1.0:  # a disc under 1 px covers the pixel itself only
-            sel = m > 0
+    for lv in levels[::-1]:  # far (large positive c) to near (large negative c)
+        sel = key == lv
+        d = diam[abs(int(lv))]
+        if d <= 1.0:  # a disc of 1 px or less covers the pixel itself only
             out[sel] = img[sel]
             continue
         k = disc_kernel(d)
-        pre = np.concatenate([img * m[..., None], m[..., None]], axis=-1)
+        n = k.shape[0] // 2 + 1
+        ys, xs = np.nonzero(sel.any(1))[0], np.nonzero(sel.any(0))[0]
+        y0, y1, x0, x1 = max(ys[0] - n, 0), min(ys[-1] + n + 1, H), max(xs[0] - n, 0), min(xs[-1] + n + 1, W)
+        m = sel[y0:y1, x0:x1].astype(np.float32)
+        pre = np.concatenate([img[y0:y1, x0:x1] * m[..., None], m[..., None]], axis=-1)
         blur = cv2.filter2D(pre, -1, k, borderType=cv2.BORDER_REFLECT)
-        a = np.clip(blur[..., 3], 0.0, 1.0)
+        a = np.maximum(np.clip(blur[..., 3:], 0.0, 1.0), m[..., None])  # the layer's own pixels: fully covered
         col = blur[..., :3] / np.maximum(blur[..., 3:], 1e-6)
-        a = np.maximum(a, m)  # the layer's own pixels are fully covered by it
-        out = col * a[..., None] + out * (1.0 - a[..., None])
+        o = out[y0:y1, x0:x1]
+        out[y0:y1, x0:x1] = col * a + o * (1.0 - a)
     return out
 
 
