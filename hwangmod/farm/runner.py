@@ -295,6 +295,7 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
             t = time.perf_counter()
             _apply_camera_effects(spec.effects, fx_rng, scene, i, p)
             summ.stages["effects"] += time.perf_counter() - t
+        p.pop("rgb_linear", None)  # 3.7 MB a 640x480 view: not kept for the whole scene
         passes.append(p)
     marker.set(k, "write")
     t = time.perf_counter()
@@ -319,12 +320,13 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
 def _apply_camera_effects(cfg: dict, rng, scene: dict, i: int, p: dict) -> None:
     """Draw view i's effect parameters (recorded in ``scene["views"][i]["effects"]``), replace the pass's
     rgb by the processed image and set its JPEG quality. Labels (depth, index) are left as they are."""
-    from hwangmod.render.exr import linear_to_srgb8
+    from hwangmod.render.exr import linear_to_srgb8, srgb8_to_linear
 
     views = scene["views"]
     params = effects.sample_effects(cfg, rng, sequence=bool(scene.get("sequence")))
     motion = effects.frame_motion(views, i) if "shutter" in params else None
-    lin = effects.apply_effects(p["rgb_linear"], p["depth_mm"], params, scene["image"]["K"], motion)
+    rgb_linear = p["rgb_linear"] if "rgb_linear" in p else srgb8_to_linear(p["rgb"])  # a renderer without it
+    lin = effects.apply_effects(rgb_linear, p["depth_mm"], params, scene["image"]["K"], motion)
     p["rgb"] = linear_to_srgb8(lin)
     p["jpeg_quality"] = params.get("jpeg_quality")
     views[i]["effects"] = params
