@@ -319,11 +319,12 @@ def motion_blur(img: np.ndarray, depth_mm: np.ndarray, K, R: np.ndarray, t: np.n
     length = float(np.sqrt(max((f_end ** 2).sum(-1).max(), (f_start ** 2).sum(-1).max()))) * 2.0
     n = int(np.clip(np.ceil(length) + 1, 2, MAX_MOTION_SAMPLES))
     H, W = depth_mm.shape
-    gu, gv = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    grid = np.dstack(np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32)))
     acc = np.zeros_like(img, np.float32)
     src = np.ascontiguousarray(img, np.float32)
     for tau in (np.arange(n) + 0.5) / n * 2.0 - 1.0:  # midpoints of n equal slices of the exposure
         # the image motion is taken piecewise linear in time through 0 (the frame's own pose at its centre)
-        f = f_end * np.float32(tau) if tau >= 0 else f_start * np.float32(-tau)
-        acc += cv2.remap(src, gu - f[..., 0], gv - f[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        f, w = (f_end, float(tau)) if tau >= 0 else (f_start, float(-tau))
+        m1, m2 = cv2.convertMaps(cv2.scaleAdd(f, -w, grid), None, cv2.CV_16SC2)  # backward warp: x - flow(x)
+        cv2.add(acc, cv2.remap(src, m1, m2, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE), dst=acc)
     return acc / np.float32(n)
