@@ -241,6 +241,12 @@ def test_effects_off_and_no_section_give_the_same_bytes(tmp_path):
     assert _files(Path(a.out)) == _files(Path(b.out))
 
 
+def test_render_jpeg_quality_is_honoured(tmp_path):
+    """The job's fixed [render] jpeg_quality (before the effects, the writer always used 95)."""
+    s = render_job(_job(tmp_path, "q", "jpeg_quality = 80\n", scenes=1, views=1), progress=False)
+    assert jpeg_quality_of(Path(s.out) / "train_pbr" / "000000" / "rgb" / "000000.jpg") == 80
+
+
 def test_motion_blur_is_off_outside_sequences(tmp_path):
     spec = load_job(_job(tmp_path, "a", "[effects]\nmotion_blur = true\n"))
     assert fx.sample_effects(spec.effects, np.random.default_rng(0), sequence=False) == {}
@@ -254,6 +260,7 @@ def test_motion_blur_is_off_outside_sequences(tmp_path):
     ("[effects]\nshutter = [0.5, 0.2]\n", "effects.shutter]: min 0.5 is greater than max 0.2"),
     ("[effects]\nfocus_mm = 1.0\n", "effects.focus_mm]: must be greater than focal_length_mm"),
     ("[effects]\njpeg_quality = [70.5, 90]\n", "effects.jpeg_quality]: must be whole numbers"),
+    ("jpeg_quality = 101\n", "render.jpeg_quality]: must be within 1..100"),
 ])
 def test_bad_effects_input_is_one_line_and_exit_2(tmp_path, capsys, extra, text):
     rc = main(["render", str(_job(tmp_path, "bad", extra))])

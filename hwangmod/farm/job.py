@@ -44,7 +44,7 @@ SCHEMA = {
         "threads": F(int, 0, non_negative),
         "filter_width": F(float, 0.01, positive),
         "depth_scale": F(float, 0.1, positive),
-        "jpeg_quality": F(int, 95, positive),
+        "jpeg_quality": F(int, 95, lambda q: None if 1 <= q <= 100 else "must be within 1..100"),  # rgb/ JPEGs
     },
     "camera": {
         "fx": F(float, None, positive),

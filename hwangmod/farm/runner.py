@@ -356,8 +356,8 @@ def _write_scene(tmp: Path, spec: JobSpec, scene: dict, passes: list[dict], asse
 
     j = spec.job
     views = annotate_views(scene, passes, {o: s.mesh for o, s in assets.models.items()}, spec.annotate)
-    for v, p in zip(views, passes):  # camera effects: a per-image JPEG quality
-        v.jpeg_quality = p.get("jpeg_quality")
+    for v, p in zip(views, passes):  # the job's JPEG quality, or the camera effects' per-image one
+        v.jpeg_quality = p.get("jpeg_quality") or spec.render["jpeg_quality"]
     write_scene(tmp, j["split"], j["dataset"], scene["image"]["K"], spec.render["depth_scale"], views,
                 sorted(assets.models), spec.annotate["min_visib_fract"])
     sl = layout.SceneLayout(tmp, j["split"])
