@@ -165,6 +165,28 @@ def test_motion_blur_of_a_translating_camera_follows_the_predicted_image_motion(
     assert evals[0] < 0.5
 
 
+def test_coc_matches_the_lens_equation():
+    """Blur-disc diameter from image distances (1/f = 1/z + 1/v): aperture f/N times |v - v_f| / v, over the
+    pixel pitch f/fx; sign: + behind the focus plane, - in front; depth 0 (no surface) is infinity."""
+    f, N, zf, fxp = 1.88, 2.0, 500.0, 615.0
+    z = np.array([150.0, 300.0, 500.0, 2000.0, 1e7])
+    v, vf = f * z / (z - f), f * zf / (zf - f)
+    expect = (f / N) * np.abs(v - vf) / v / (f / fxp) * np.sign(z - zf)
+    np.testing.assert_allclose(fx.coc_px(z, fxp, f, N, zf), expect, rtol=1e-9, atol=1e-9)
+    assert fx.coc_px(np.array([0.0]), fxp, f, N, zf)[0] == pytest.approx(f * fxp / (N * (zf - f)))
+
+
+def test_motion_of_a_rotating_camera_moves_the_sky_by_fx_tan_angle():
+    """A pan about the camera's y axis: a point at infinity on the optical axis moves by fx * tan(angle),
+    whatever the translation."""
+    K = intrinsics(500, 500, 60, 40)
+    ang = np.radians(4.0)
+    R = np.array([[np.cos(ang), 0, -np.sin(ang)], [0, 1, 0], [np.sin(ang), 0, np.cos(ang)]])
+    depth = np.zeros((81, 121))
+    f = fx.image_motion(depth, K, R, np.array([50.0, 0, 0]), 0.5)
+    assert f[40, 60, 0] == pytest.approx(-500 * np.tan(ang / 2), rel=1e-4) and abs(f[40, 60, 1]) < 1e-4
+
+
 def test_frame_motion_of_a_sequence():
     """Camera frames 10 mm apart along world x: motion = (I, -10 mm x) in camera coordinates, the last
     frame continues it."""
