@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod import effects
 from hwangmod.annotate.masks import DEFAULT_DELTA_MM, annotate_image
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import layout
@@ -43,6 +44,7 @@ from hwangmod.errors import HwangmodError
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.shards import shard_scenes
 from hwangmod.geometry import model_to_camera
+from hwangmod.scene.draws import stream_rng
 
 TMP_PREFIX = ".tmp-"
 STATE_DIR = ".hwangmod"
@@ -276,18 +278,26 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
     t = time.perf_counter()
     renderer.build(scene, assets)
     summ.stages["build"] += time.perf_counter() - t
+    fx_rng = stream_rng(spec.job["seed"], k, "camera_effects") if effects.enabled(spec.effects) else None
     passes = []
     for i, view in enumerate(scene["views"]):
         marker.set(k, "render", i)
-        t = time.perf_counter()
+        t, label_s = time.perf_counter(), getattr(renderer, "label_seconds", 0.0)
         p = renderer.render_view(view)
-        summ.stages["render"] += time.perf_counter() - t
+        label_s = getattr(renderer, "label_seconds", 0.0) - label_s  # Cycles' label render, its own stage
+        summ.stages["render"] += time.perf_counter() - t - label_s
+        summ.stages["label pass"] += label_s
         if spec.depth_noise["enabled"]:
             from hwangmod.depth_noise import realsense_d435
 
             dn = {k2: v for k2, v in spec.depth_noise.items() if k2 != "enabled"}
             p["depth_noisy_mm"] = realsense_d435(p["depth_mm"], spec.camera["fx"],
                                                  np.random.default_rng(view["cycles_seed"]), **dn)
+        if fx_rng is not None:
+            t = time.perf_counter()
+            _apply_camera_effects(spec.effects, fx_rng, scene, i, p)
+            summ.stages["effects"] += time.perf_counter() - t
+        p.pop("rgb_linear", None)  # 3.7 MB a 640x480 view: not kept for the whole scene
         passes.append(p)
     marker.set(k, "write")
     t = time.perf_counter()
@@ -307,6 +317,21 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     summ.stages["annotate+write"] += time.perf_counter() - t
+
+
+def _apply_camera_effects(cfg: dict, rng, scene: dict, i: int, p: dict) -> None:
+    """Draw view i's effect parameters (recorded in ``scene["views"][i]["effects"]``), replace the pass's
+    rgb by the processed image and set its JPEG quality. Labels (depth, index) are left as they are."""
+    from hwangmod.render.exr import linear_to_srgb8, srgb8_to_linear
+
+    views = scene["views"]
+    params = effects.sample_effects(cfg, rng, sequence=bool(scene.get("sequence")))
+    motion = effects.frame_motion(views, i) if "shutter" in params else None
+    rgb_linear = p["rgb_linear"] if "rgb_linear" in p else srgb8_to_linear(p["rgb"])  # a renderer without it
+    lin = effects.apply_effects(rgb_linear, p["depth_mm"], params, scene["image"]["K"], motion)
+    p["rgb"] = linear_to_srgb8(lin)
+    p["jpeg_quality"] = params.get("jpeg_quality")
+    views[i]["effects"] = params
 
 
 def fruit_poses(fruits, view) -> list[tuple]:
@@ -333,6 +358,8 @@ def _write_scene(tmp: Path, spec: JobSpec, scene: dict, passes: list[dict], asse
 
     j = spec.job
     views = annotate_views(scene, passes, {o: s.mesh for o, s in assets.models.items()}, spec.annotate)
+    for v, p in zip(views, passes):  # the job's JPEG quality, or the camera effects' per-image one
+        v.jpeg_quality = p.get("jpeg_quality") or spec.render["jpeg_quality"]
     write_scene(tmp, j["split"], j["dataset"], scene["image"]["K"], spec.render["depth_scale"], views,
                 sorted(assets.models), spec.annotate["min_visib_fract"])
     sl = layout.SceneLayout(tmp, j["split"])

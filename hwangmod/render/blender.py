@@ -216,7 +216,7 @@ class BlenderRenderer:
             t = time.perf_counter()
             labels = self._render(LABELS)
             self.label_seconds += time.perf_counter() - t
-            passes = dict(labels, rgb=passes["rgb"])
+            passes = dict(passes, depth_mm=labels["depth_mm"], index=labels["index"])
         return passes
 
     def _render(self, which: str) -> dict:
