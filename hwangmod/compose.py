@@ -22,7 +22,7 @@ import numpy as np
 
 from hwangmod.atomic import copy_atomic
 from hwangmod.bop import images, jsonio, layout
-from hwangmod.bop.dataset import model_obj_ids, require_same_models
+from hwangmod.bop.dataset import dataset_classes, require_same_models
 from hwangmod.bop.writer import dataset_name, rebuild_scene_files, write_split_files
 from hwangmod.errors import HwangmodError
 
@@ -82,7 +82,7 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
         raise HwangmodError(f"split {split} exists in the output and is not empty", out / split)
     _copy_root_files(parsed[0][0], out)
     dl_out = layout.DatasetLayout(out)
-    manifest, obj_ids = {}, model_obj_ids(dl_out)
+    manifest, obj_ids = {}, dataset_classes(out)  # a ClassMap: valid poses per class
     cam = jsonio.load_camera(dl_out.camera)
     for start in range(0, len(chosen), SCENE_MAX):
         new_sid = start // SCENE_MAX
@@ -108,11 +108,13 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
 
 
 def _copy_root_files(src: Path, out: Path) -> None:
-    """camera.json and the model folders of ``src`` into ``out``, where ``out`` lacks them."""
+    """camera.json, classes.json and the model folders of ``src`` into ``out``, where ``out`` lacks them."""
     s, d = layout.DatasetLayout(src), layout.DatasetLayout(out)
     out.mkdir(parents=True, exist_ok=True)
     if not d.camera.exists():
         copy_atomic(s.camera, d.camera)
+    if s.classes.exists() and not d.classes.exists():
+        copy_atomic(s.classes, d.classes)
     for kind in layout.MODEL_KINDS:
         if s.models_dir(kind).is_dir() and not d.models_dir(kind).exists():
             shutil.copytree(s.models_dir(kind), d.models_dir(kind))
@@ -150,7 +152,7 @@ def split_dataset(root, split: str, parts: dict[str, float], out=None, seed: int
     copy = os.link if link else shutil.copy2
     manifest, k = {}, 0
     dl_out = layout.DatasetLayout(out)
-    obj_ids = model_obj_ids(dl_out)
+    obj_ids = dataset_classes(out)
     for (name, _), n in zip(parts.items(), counts):
         mine = sorted(sids[i] for i in perm[k:k + n])
         k += n

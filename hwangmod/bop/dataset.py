@@ -4,7 +4,8 @@
 * :func:`load_models` — models_info and the model PLYs of a models folder;
 * :func:`load_min_visib_fract` — the visibility threshold a split's valid poses were made with;
 * :func:`save_scene_tracks` / :func:`load_scene_tracks` — hwangmod's tracking ground truth;
-* :func:`require_same_models` — the check that datasets being merged or mixed share their models.
+* :func:`require_same_models` — the check that datasets being merged or mixed share their models;
+* :func:`load_classes` / :func:`dataset_classes` — the class map (classes.json), the one reader of it.
 
 Units as in the files: mm, OpenCV camera frame.
 """
@@ -16,7 +17,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hwangmod.bop import jsonio
-from hwangmod.bop.layout import MODEL_KINDS, MODELS, MODELS_EVAL, MODELS_INFO, DatasetLayout, SceneLayout, model_name
+from hwangmod.bop.layout import (
+    CLASSES_JSON,
+    MODEL_KINDS,
+    MODELS,
+    MODELS_EVAL,
+    MODELS_INFO,
+    DatasetLayout,
+    SceneLayout,
+    model_name,
+)
+from hwangmod.classes import ClassMap, as_class_map, parse_classes
 from hwangmod.errors import FormatError, HwangmodError
 
 
@@ -72,6 +83,39 @@ def eval_models_dir(dl: DatasetLayout) -> Path:
 def model_obj_ids(dl: DatasetLayout) -> list[int]:
     """The obj_ids of a dataset's models/models_info.json."""
     return sorted(jsonio.load_models_info(dl.models_info()))
+
+
+def load_classes(folder, obj_ids=None) -> ClassMap:
+    """The class map of ``folder`` (a dataset root or a job's models folder) from its classes.json.
+
+    Absent: the default (obj 1 ripe, obj 2 unripe; restricted to ``obj_ids`` when given). ``obj_ids``:
+    the models that exist; a map naming an obj_id outside them, or leaving one of them without a class,
+    raises FormatError naming the file, as does a file that is not JSON or names an unknown class."""
+    p = Path(folder) / CLASSES_JSON
+    if not p.exists():
+        return as_class_map(obj_ids) if obj_ids is not None else as_class_map([1, 2])
+    try:
+        cm = parse_classes(jsonio.load_json(p))
+    except ValueError as exc:
+        raise FormatError(str(exc), p) from None
+    if obj_ids is not None:
+        have = {int(o) for o in obj_ids}
+        missing = [o for o in cm if o not in have]
+        if missing:
+            raise FormatError(f"obj_id {missing[0]} ({cm[missing[0]]}) names a model that does not exist "
+                              f"({model_name(missing[0])} is not among the models)", p)
+        unmapped = sorted(have - set(cm))
+        if unmapped:
+            raise FormatError(f"model {model_name(unmapped[0])} has no class in {CLASSES_JSON}", p)
+    return cm
+
+
+def dataset_classes(root) -> ClassMap:
+    """The class map of a dataset: its root classes.json checked against models/models_info.json (when
+    the dataset has one), else the default."""
+    dl = DatasetLayout(root)
+    obj_ids = model_obj_ids(dl) if dl.models_info().exists() else None
+    return load_classes(dl.root, obj_ids)
 
 
 def read_min_visib_fract(dl: DatasetLayout, split: str) -> float | None:
@@ -142,11 +186,14 @@ def load_scene_tracks(sl: SceneLayout) -> dict | None:
 
 def shared_files(root, camera: bool = True, kinds=MODEL_KINDS) -> dict[str, Path]:
     """{relative path: path} of the files datasets must share to be merged: every file of the model folders
-    ``kinds`` (models/ and models_eval/), and camera.json when ``camera`` (listed even when missing)."""
+    ``kinds`` (models/ and models_eval/), classes.json when present, and camera.json when ``camera``
+    (listed even when missing)."""
     dl = DatasetLayout(root)
     files = {}
     if camera:
         files[dl.camera.name] = dl.camera
+    if dl.classes.exists():  # datasets merged or mixed must share their class map too
+        files[dl.classes.name] = dl.classes
     for kind in kinds:
         d = dl.models_dir(kind)
         if d.is_dir():

@@ -232,6 +232,8 @@ def save_scene_gt(path, scene_gt: dict) -> None:
                 "cam_t_m2c": np.asarray(e["cam_t_m2c"], float).reshape(3),
                 "obj_id": int(e["obj_id"]),
             }
+            if e.get("ripeness") is not None:  # hwangmod's extra key, ignored by the toolkit's load_scene_gt
+                rec["ripeness"] = round(float(e["ripeness"]), 6)
             recs.append(rec)
         out[int(im_id)] = recs
     save_json(path, out)

@@ -30,8 +30,9 @@ SCENE_TRACKS = "scene_tracks.json"
 TARGETS_BOP19 = "test_targets_bop19.json"
 TARGETS_BOP24 = "test_targets_bop24.json"
 DATASET_INFO = "dataset_info.md"  # BOP's free-text description at the dataset root (optional)
+CLASSES_JSON = "classes.json"  # hwangmod: {obj_id: "ripe"|"unripe"} at the root (and in a job's models folder)
 # the files each level of a dataset may hold (validate warns about any other non-hidden file there)
-ROOT_FILES = (CAMERA_JSON, CAMERA_CALIBRATION, DATASET_INFO, MERGE_MANIFEST, TARGETS_BOP19, TARGETS_BOP24)
+ROOT_FILES = (CAMERA_JSON, CAMERA_CALIBRATION, CLASSES_JSON, DATASET_INFO, MERGE_MANIFEST, TARGETS_BOP19, TARGETS_BOP24)
 SPLIT_FILES = (VALID_POSES_SUMMARY, MIX_MANIFEST, SPLIT_MANIFEST)
 SCENE_FILES = (SCENE_CAMERA, SCENE_GT, SCENE_GT_INFO, SCENE_GT_COCO, VALID_POSES_TXT, SCENE_SPEC, SCENE_TRACKS)
 
@@ -83,6 +84,11 @@ class DatasetLayout:
     def camera_calibration(self) -> Path:
         """Distortion beside camera.json (hwangmod's own file for real images; BOP has no distortion)."""
         return self.root / CAMERA_CALIBRATION
+
+    @property
+    def classes(self) -> Path:
+        """hwangmod's class map (obj_id -> ripe/unripe); absent: obj 1 ripe, obj 2 unripe."""
+        return self.root / CLASSES_JSON
 
     def models_dir(self, kind: str = MODELS) -> Path:
         return self.root / kind

@@ -2,9 +2,14 @@
 
 ``<scene>/valid_poses.txt``::
 
-    im_id 1:ripe 2:unripe        header: obj_id:name per class column
+    im_id 1:ripe 2:unripe        header: obj_ids:name per class column
     0 1 0                        im_id, then 1 if >= 1 instance of that class is visible
     1 1 1
+
+One column per class, not per obj_id: with a class map (classes.json, several model sizes per class) the
+header token lists the class's obj_ids, e.g. ``im_id 1,3,5:ripe 2,4,6:unripe``; columns are ordered by
+their smallest obj_id. ``obj_ids`` arguments are a :class:`hwangmod.classes.ClassMap` or a plain list of
+obj_ids (default names: one column per obj_id, as before classes.json existed).
 
 "Visible" means ``visib_fract >= min_visib_fract`` (or ``> 0`` when min_visib_fract is 0, the default).
 ``<split>/valid_poses_summary.json``: per class (obj_id key) its name, the [scene_id, im_id] pairs it is
@@ -17,7 +22,7 @@ from pathlib import Path
 
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop.jsonio import save_json
-from hwangmod.classes import class_name
+from hwangmod.classes import as_class_map
 from hwangmod.errors import FormatError
 
 
@@ -25,21 +30,28 @@ def is_visible(visib_fract: float, min_visib_fract: float = 0.0) -> bool:
     return visib_fract >= min_visib_fract if min_visib_fract > 0 else visib_fract > 0
 
 
+def class_columns(obj_ids) -> list[tuple[str, list[int]]]:
+    """[(class name, [obj_ids])] of the valid-poses columns, ordered by their smallest obj_id."""
+    cm = as_class_map(obj_ids)
+    cols: dict[str, list[int]] = {}
+    for o in sorted(cm):
+        cols.setdefault(cm.name(o), []).append(o)
+    return sorted(cols.items(), key=lambda kv: kv[1][0])
+
+
 def scene_flags(scene_gt: dict, gt_info: dict, obj_ids, min_visib_fract: float = 0.0) -> dict[int, list[int]]:
-    """{im_id: [flag per obj_id in obj_ids]}."""
-    obj_ids = sorted(obj_ids)
+    """{im_id: [flag per class column of :func:`class_columns`]}."""
+    cols = class_columns(obj_ids)
     flags = {}
     for im_id in sorted(scene_gt):
-        vis = {o: 0 for o in obj_ids}
-        for gt, info in zip(scene_gt[im_id], gt_info[im_id]):
-            if gt["obj_id"] in vis and is_visible(info["visib_fract"], min_visib_fract):
-                vis[gt["obj_id"]] = 1
-        flags[im_id] = [vis[o] for o in obj_ids]
+        seen = {gt["obj_id"] for gt, info in zip(scene_gt[im_id], gt_info[im_id])
+                if is_visible(info["visib_fract"], min_visib_fract)}
+        flags[im_id] = [int(any(o in seen for o in ids)) for _, ids in cols]
     return flags
 
 
 def format_valid_poses(flags: dict[int, list[int]], obj_ids) -> str:
-    header = "im_id " + " ".join(f"{o}:{class_name(o)}" for o in sorted(obj_ids))
+    header = "im_id " + " ".join(f"{','.join(map(str, ids))}:{name}" for name, ids in class_columns(obj_ids))
     lines = [header] + [" ".join([str(im)] + [str(f) for f in flags[im]]) for im in sorted(flags)]
     return "\n".join(lines) + "\n"
 
@@ -50,7 +62,14 @@ def write_valid_poses(path, flags, obj_ids) -> None:
 
 
 def read_valid_poses(path) -> tuple[list[int], dict[int, list[int]]]:
-    """-> (obj_ids, {im_id: flags}); malformed lines raise FormatError with the line number."""
+    """-> (obj_ids of the columns, flattened in column order, {im_id: flags}); see :func:`read_valid_poses_columns`."""
+    cols, flags = read_valid_poses_columns(path)
+    return [o for _, ids in cols for o in ids], flags
+
+
+def read_valid_poses_columns(path) -> tuple[list[tuple[str, list[int]]], dict[int, list[int]]]:
+    """-> ([(class name, [obj_ids]) per column], {im_id: flags}); malformed lines raise FormatError with
+    the line number."""
     path = Path(path)
     try:
         lines = path.read_text(encoding="ascii").splitlines()
@@ -59,24 +78,29 @@ def read_valid_poses(path) -> tuple[list[int], dict[int, list[int]]]:
     except (OSError, UnicodeDecodeError) as exc:
         raise FormatError(f"cannot read: {exc}", path) from None
     if not lines or not lines[0].startswith("im_id"):
-        raise FormatError("line 1: header 'im_id <obj_id>:<name> ...' missing", path)
+        raise FormatError("line 1: header 'im_id <obj_ids>:<name> ...' missing", path)
     try:
-        obj_ids = [int(tok.split(":")[0]) for tok in lines[0].split()[1:]]
+        cols = []
+        for tok in lines[0].split()[1:]:
+            ids, _, name = tok.partition(":")
+            cols.append((name, [int(o) for o in ids.split(",")]))
     except ValueError:
         raise FormatError("line 1: malformed class header", path) from None
     flags = {}
     for n, line in enumerate(lines[1:], start=2):
         toks = line.split()
-        if len(toks) != len(obj_ids) + 1 or not all(t.isdigit() for t in toks) or any(t not in "01" for t in toks[1:]):
-            raise FormatError(f"line {n}: expected im_id and {len(obj_ids)} flags 0/1, got {line!r}", path)
+        if len(toks) != len(cols) + 1 or not all(t.isdigit() for t in toks) or any(t not in "01" for t in toks[1:]):
+            raise FormatError(f"line {n}: expected im_id and {len(cols)} flags 0/1, got {line!r}", path)
         flags[int(toks[0])] = [int(t) for t in toks[1:]]
-    return obj_ids, flags
+    return cols, flags
 
 
 def split_summary(scenes: dict[int, tuple[dict, dict]], obj_ids, min_visib_fract: float = 0.0) -> dict:
-    """scenes: {scene_id: (scene_gt, gt_info)} -> valid_poses_summary content."""
+    """scenes: {scene_id: (scene_gt, gt_info)} -> valid_poses_summary content (per obj_id, named by its
+    class)."""
+    cm = as_class_map(obj_ids)
     out = {}
-    for o in sorted(obj_ids):
+    for o in sorted(cm):
         images, inst, hidden = [], 0, 0
         for sid in sorted(scenes):
             sgt, info = scenes[sid]
@@ -91,7 +115,7 @@ def split_summary(scenes: dict[int, tuple[dict, dict]], obj_ids, min_visib_fract
                 if seen:
                     images.append([sid, im_id])
         out[o] = {
-            "name": class_name(o),
+            "name": cm.name(o),
             "images": images,
             "num_images": len(images),
             "instances": inst,

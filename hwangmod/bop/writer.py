@@ -23,7 +23,8 @@ class Instance:
     """One annotated instance (gt_id = its position in the image's list).
 
     ``R``/``t``: model-to-camera pose (3x3, mm); ``mask``: the in-image amodal mask; ``mask_visib``: the
-    visible mask (both bool (H, W)); ``info``: the scene_gt_info entry.
+    visible mask (both bool (H, W)); ``info``: the scene_gt_info entry; ``ripeness``: the fruit's ripeness
+    index 0..1 (scene_gt's extra key ``"ripeness"``; None: not written, e.g. a labelled real image).
     """
 
     obj_id: int
@@ -32,11 +33,15 @@ class Instance:
     mask: np.ndarray
     mask_visib: np.ndarray
     info: dict
+    ripeness: float | None = None
 
     @property
     def gt(self) -> dict:
         """The scene_gt entry."""
-        return {"obj_id": self.obj_id, "cam_R_m2c": self.R, "cam_t_m2c": self.t}
+        g = {"obj_id": self.obj_id, "cam_R_m2c": self.R, "cam_t_m2c": self.t}
+        if self.ripeness is not None:
+            g["ripeness"] = float(self.ripeness)
+        return g
 
 
 @dataclass
@@ -104,7 +109,7 @@ def write_scene(scene_dir, split: str, dataset: str, K, depth_scale: float, view
     jsonio.save_scene_camera(sl.scene_camera, scene_camera)
     jsonio.save_scene_gt(sl.scene_gt, scene_gt)
     jsonio.save_scene_gt_info(sl.scene_gt_info, scene_info)
-    write_scene_derived(sl, dataset, sorted(obj_ids), scene_gt, scene_info, coco_images, min_visib_fract)
+    write_scene_derived(sl, dataset, obj_ids, scene_gt, scene_info, coco_images, min_visib_fract)
     return scene_gt, scene_info
 
 
@@ -138,14 +143,23 @@ def copy_models(dl: layout.DatasetLayout, kind: str, src, obj_ids) -> None:
 def finalize_split(root, split: str, obj_ids, width: int, height: int, K, depth_scale: float, models_dirs: dict,
                    min_visib_fract: float = 0.0) -> dict:
     """Rebuild the derived files from the complete scene folders: camera.json, the model folders
-    (``models_dirs``: {kind: source folder}, see :func:`copy_models`), then :func:`write_split_files`.
+    (``models_dirs``: {kind: source folder}, see :func:`copy_models`), classes.json (:func:`copy_classes`),
+    then :func:`write_split_files`; ``obj_ids`` a ClassMap (or obj_ids with the default classes).
     Every file is written atomically with content that depends only on the inputs and the scene folders,
     so two shards finishing at once may both run it safely."""
     dl = layout.DatasetLayout(root)
     jsonio.save_camera(dl.camera, width, height, K, depth_scale)
     for kind, src in models_dirs.items():
         copy_models(dl, kind, src, obj_ids)
+    copy_classes(dl, models_dirs.get(layout.MODELS))
     return write_split_files(root, split, obj_ids, min_visib_fract)
+
+
+def copy_classes(dl: layout.DatasetLayout, models_src) -> None:
+    """The job's ``<models>/classes.json`` to the dataset root (atomically); nothing when it has none."""
+    src = Path(models_src) / layout.CLASSES_JSON if models_src else None
+    if src is not None and src.is_file():
+        copy_atomic(src, dl.classes)
 
 
 def write_split_files(root, split: str, obj_ids, min_visib_fract: float = 0.0) -> dict:

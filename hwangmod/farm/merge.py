@@ -16,7 +16,7 @@ from pathlib import Path
 
 from hwangmod.atomic import copy_atomic, temp_path
 from hwangmod.bop import jsonio, layout
-from hwangmod.bop.dataset import model_obj_ids, read_min_visib_fract, require_same_models, shared_files
+from hwangmod.bop.dataset import dataset_classes, read_min_visib_fract, require_same_models, shared_files
 from hwangmod.bop.writer import write_split_files
 from hwangmod.errors import HwangmodError
 
@@ -79,7 +79,7 @@ def merge(out, sources, link: bool = False) -> dict:
                 _copy_scene(dl.scene(split, sid).dir, out / split / layout.scene_name(new), link)
                 manifest.setdefault(split, {})[new] = {"source": str(s.resolve()), "scene_id": sid}
     merged = layout.DatasetLayout(out)
-    obj_ids = model_obj_ids(merged)
+    obj_ids = dataset_classes(merged.root)  # a ClassMap: valid poses per class
     for split in counts:
         write_split_files(out, split, obj_ids, min_vf.get(split, 0.0))
     jsonio.save_json(merged.merge_manifest, manifest)

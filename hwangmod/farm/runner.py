@@ -35,11 +35,11 @@ import numpy as np
 
 from hwangmod.annotate.masks import DEFAULT_DELTA_MM, annotate_image
 from hwangmod.atomic import write_text_atomic
-from hwangmod.bop import layout
-from hwangmod.bop.dataset import save_scene_tracks
+from hwangmod.bop import jsonio, layout
+from hwangmod.bop.dataset import load_classes, save_scene_tracks
 from hwangmod.bop.writer import View, finalize_split, write_scene
-from hwangmod.classes import NAME_TO_OBJ_ID
-from hwangmod.errors import HwangmodError
+from hwangmod.classes import ClassMap
+from hwangmod.errors import HwangmodError, SpecError
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.shards import shard_scenes
 from hwangmod.geometry import model_to_camera
@@ -146,8 +146,25 @@ def _check_writable(out: Path):
         raise HwangmodError(f"output folder is not writable ({exc.strerror})", out) from None
 
 
-def job_obj_ids(spec: JobSpec) -> list[int]:
-    return sorted(NAME_TO_OBJ_ID[c] for c in spec.preset["fruit"]["classes"])
+def job_classes(spec: JobSpec) -> ClassMap:
+    """The job's class map: ``<models>/classes.json`` checked against its models_info.json (absent: obj 1
+    ripe, obj 2 unripe), limited to the preset's ``[fruit] classes``. A map naming a model that does not
+    exist, or an unknown class, is a FormatError naming the file (exit 2)."""
+    models = Path(spec.job["models"])
+    info = models / layout.MODELS_INFO
+    obj_ids = sorted(jsonio.load_models_info(info)) if info.exists() else None
+    cm = load_classes(models, obj_ids)
+    wanted = set(spec.preset["fruit"]["classes"])
+    keep = [o for o in cm if cm[o] in wanted]
+    missing = sorted(wanted - {cm[o] for o in keep})
+    if missing:
+        raise SpecError(f"class {missing[0]!r} has no model in {models}", spec.path, "fruit.classes")
+    return cm.restrict(keep)
+
+
+def job_obj_ids(spec: JobSpec) -> ClassMap:
+    """The obj_ids the job renders, as a ClassMap (iterates like the sorted obj_id list)."""
+    return job_classes(spec)
 
 
 def complete_scenes(spec: JobSpec) -> set[int]:
@@ -316,13 +333,17 @@ def fruit_poses(fruits, view) -> list[tuple]:
 
 def annotate_views(scene: dict, passes: list[dict], models: dict, annotate_cfg: dict) -> list[View]:
     """The writer's views of a rendered scene: each view's fruit annotated from its passes (rgb, depth_mm,
-    index, optional depth_noisy_mm); ``models``: {obj_id: MeshData}; ``annotate_cfg``: the job's [annotate]."""
+    index, optional depth_noisy_mm); ``models``: {obj_id: MeshData}; ``annotate_cfg``: the job's [annotate].
+    Each instance carries its fruit's ``appearance["ripeness"]`` (scene_gt's extra key)."""
     im = scene["image"]
     K, W, H = np.asarray(im["K"], float), im["width"], im["height"]
     out = []
+    ripeness = [f.get("appearance", {}).get("ripeness") for f in scene["fruits"]]
     for view, p in zip(scene["views"], passes):
         inst = annotate_image(K, W, H, fruit_poses(scene["fruits"], view), models, p["index"], p["depth_mm"],
                               annotate_cfg.get("visibility", "instance"), annotate_cfg.get("delta_mm", DEFAULT_DELTA_MM))
+        for i, r in zip(inst, ripeness):  # scene_gt's "ripeness" (None for a spec without it: not written)
+            i.ripeness = r
         out.append(View(p["rgb"], p["depth_mm"], inst, view["R_w2c"], view["t_w2c"], p.get("depth_noisy_mm")))
     return out
 
@@ -334,7 +355,7 @@ def _write_scene(tmp: Path, spec: JobSpec, scene: dict, passes: list[dict], asse
     j = spec.job
     views = annotate_views(scene, passes, {o: s.mesh for o, s in assets.models.items()}, spec.annotate)
     write_scene(tmp, j["split"], j["dataset"], scene["image"]["K"], spec.render["depth_scale"], views,
-                sorted(assets.models), spec.annotate["min_visib_fract"])
+                job_classes(spec).restrict(assets.models), spec.annotate["min_visib_fract"])
     sl = layout.SceneLayout(tmp, j["split"])
     save_spec(sl.scene_spec, scene)
     if scene.get("sequence"):

@@ -1,23 +1,51 @@
-"""Fruit kinds: the ``[fruit]`` preset section, which model (class) each fruit is, and its peel appearance.
+"""Fruit kinds: the ``[fruit]`` preset section, which model (class and size) each fruit is, and its peel.
 
-Lengths in mm, angles in degrees; hue shifts are fractions of the hue circle.
+Lengths in mm, angles in degrees; hue shifts are fractions of the hue circle; ripeness is an index in 0..1
+(0 green, 1 orange).
+
+A fruit's class is drawn from the preset's ``classes`` / ``class_weights`` on the scene's main generator
+(one draw, as before sizes existed); its model among that class's models (the job's models folder and its
+``classes.json``, e.g. meshes/sizes/models with three sizes per class) and every new appearance key
+(ripeness, peel detail) on the scene's own ``fruit_variety`` stream, so a preset with the default
+two-model folder keeps its poses and masks.
+
+Ripeness: a ripe fruit draws r uniformly in ``ripeness_ripe``, an unripe one in ``ripeness_unripe``; the
+class is the one r implies, ``r >= ripeness_threshold`` -> ripe (:func:`hwangmod.classes.ripeness_class`),
+so the ranges must lie on their side of the threshold.
+
+Preset keys (``[fruit]``), besides placement:
+
+=====================  ==============  ==========================================================
+key                    default         meaning
+=====================  ==============  ==========================================================
+ripeness_threshold     0.5             r >= threshold is "ripe"
+ripeness_ripe          [0.55, 1.0]     r range of ripe fruit (>= threshold)
+ripeness_unripe        [0.0, 0.45]     r range of unripe fruit (< threshold)
+gland_mm               [0.8, 1.4]      oil-gland spacing of the peel's micro-relief (bump only)
+blemish                [0.0, 0.35]     spot / blemish coverage 0..1 (darker, brownish patches)
+wind_scar_prob         0.2             share of fruit with a wind scar (a pale russet streak)
+sooty_mould_prob       0.15            share of fruit with a sooty-mould smudge
+calyx_mm               [3.5, 5.5]      radius of the dark-green star-shaped calyx at the +Z pole
+=====================  ==============  ==========================================================
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.classes import NAME_TO_OBJ_ID
+from hwangmod.bop.dataset import load_classes
+from hwangmod.classes import CLASS_ORDER, DEFAULT_CLASSES
 from hwangmod.config import Field as F
 from hwangmod.config import non_negative, positive, unit_interval
-from hwangmod.scene.draws import count_check, uniform
+from hwangmod.errors import SpecError
+from hwangmod.scene.draws import count_check, stream_rng, uniform
 
 BUMP_STRENGTH = (0.05, 0.3)  # peel bump strength range
 
 
 def _classes(v):
-    bad = [c for c in v if c not in NAME_TO_OBJ_ID]
-    return f"unknown class {bad[0]!r} (known: {', '.join(NAME_TO_OBJ_ID)})" if bad else None
+    bad = [c for c in v if c not in CLASS_ORDER]
+    return f"unknown class {bad[0]!r} (known: {', '.join(CLASS_ORDER)})" if bad else None
 
 
 SCHEMA = {
@@ -31,30 +59,82 @@ SCHEMA = {
     "hue_jitter": F(float, 0.03, unit_interval),
     "value_jitter": F(float, 0.12, unit_interval),
     "roughness": F("range", [0.3, 0.55], unit_interval),
+    "ripeness_threshold": F(float, 0.5, unit_interval),
+    "ripeness_ripe": F("range", [0.55, 1.0], unit_interval),
+    "ripeness_unripe": F("range", [0.0, 0.45], unit_interval),
+    "gland_mm": F("range", [0.8, 1.4], positive),
+    "blemish": F("range", [0.0, 0.35], unit_interval),
+    "wind_scar_prob": F(float, 0.2, unit_interval),
+    "sooty_mould_prob": F(float, 0.15, unit_interval),
+    "calyx_mm": F("range", [3.5, 5.5], positive),
 }
 
 
+def check(fr: dict, path=None) -> None:
+    """Cross-key rules of ``[fruit]``: each ripeness range on its side of the threshold (SpecError)."""
+    t = fr["ripeness_threshold"]
+    if fr["ripeness_ripe"][0] < t:
+        raise SpecError(f"ripeness_ripe {fr['ripeness_ripe']} must lie at or above ripeness_threshold {t}",
+                        path, "fruit.ripeness_ripe")
+    if fr["ripeness_unripe"][1] >= t:
+        raise SpecError(f"ripeness_unripe {fr['ripeness_unripe']} must lie below ripeness_threshold {t}",
+                        path, "fruit.ripeness_unripe")
+
+
+def _defaults(fr: dict) -> dict:
+    """``fr`` with the defaults of keys a hand-made section lacks (tests, older callers)."""
+    return {**{k: f.default for k, f in SCHEMA.items()}, **fr}
+
+
+def _class_map(assets):
+    """The class map of the assets' models folder (its classes.json), limited to the loaded models."""
+    d = getattr(assets, "models_dir", "")
+    if d:
+        return load_classes(d, sorted(assets.models))
+    return DEFAULT_CLASSES.restrict(assets.models)
+
+
 class FruitKinds:
-    """The preset's fruit classes and their weights: :meth:`draw_obj_id` picks a fruit's model, then
-    :meth:`appearance` its peel, both from the scene's main generator. ``job_seed`` and ``scene_index`` are
-    there for draws on the scene's own ``fruit_variety`` stream (:func:`hwangmod.scene.draws.stream_rng`)."""
+    """The preset's fruit classes and their weights: :meth:`draw_obj_id` picks a fruit's class (main
+    generator) and model (``fruit_variety`` stream), then :meth:`appearance` its peel (main generator for
+    the original four keys, the stream for ripeness and peel detail)."""
 
     def __init__(self, fr: dict, assets, job_seed: int = 0, scene_index: int = 0):
-        self.fr = fr
-        self.obj_ids = [NAME_TO_OBJ_ID[c] for c in fr["classes"]]
-        w = np.resize(np.asarray(fr["class_weights"], float), len(self.obj_ids))
-        self.weights = w / w.sum() if w.sum() > 0 else np.full(len(self.obj_ids), 1 / len(self.obj_ids))
+        self.fr = fr = _defaults(fr)
+        check(fr)
+        self.classes = _class_map(assets)
+        self.names = list(fr["classes"])
+        self.models = {c: [o for o in self.classes.obj_ids_of(c) if o in assets.models] for c in self.names}
+        empty = [c for c, m in self.models.items() if not m]
+        if empty:
+            raise SpecError(f"class {empty[0]!r} has no model in the job's models folder", None, "fruit.classes")
+        w = np.resize(np.asarray(fr["class_weights"], float), len(self.names))
+        self.weights = w / w.sum() if w.sum() > 0 else np.full(len(self.names), 1 / len(self.names))
+        self.var = stream_rng(job_seed, scene_index, "fruit_variety")
 
     def draw_obj_id(self, rng) -> int:
-        """The next fruit's obj_id (one draw from ``rng``)."""
-        return int(rng.choice(self.obj_ids, p=self.weights))
+        """The next fruit's obj_id: its class by one draw from ``rng``, its size model from the stream."""
+        models = self.models[self.names[int(rng.choice(len(self.names), p=self.weights))]]
+        return int(models[0] if len(models) == 1 else models[int(self.var.integers(len(models)))])
 
     def appearance(self, rng, obj_id: int) -> dict:
         """The fruit's peel appearance (see :class:`hwangmod.scene.spec.Appearance`)."""
-        fr = self.fr
-        return {
+        fr, v = self.fr, self.var
+        app = {
             "hue_shift": float(rng.uniform(-fr["hue_jitter"], fr["hue_jitter"])),
             "value_scale": float(1.0 + rng.uniform(-fr["value_jitter"], fr["value_jitter"])),
             "roughness": uniform(rng, fr["roughness"]),
             "bump": float(rng.uniform(*BUMP_STRENGTH)),
         }
+        cls = self.classes.name(obj_id)
+        r = uniform(v, fr["ripeness_ripe"] if cls == "ripe" else fr["ripeness_unripe"])
+        app.update({
+            "ripeness": r,
+            "peel_seed": float(v.uniform(0.0, 1000.0)),
+            "gland_mm": uniform(v, fr["gland_mm"]),
+            "blemish": uniform(v, fr["blemish"]),
+            "wind_scar": float(v.uniform(0.3, 1.0)) if v.random() < fr["wind_scar_prob"] else 0.0,
+            "sooty_mould": float(v.uniform(0.2, 0.8)) if v.random() < fr["sooty_mould_prob"] else 0.0,
+            "calyx_mm": uniform(v, fr["calyx_mm"]),
+        })
+        return app

@@ -32,14 +32,24 @@ from hwangmod.index_pass import DOME_ID, FRUIT_ID0, OCCLUDER_ID0, SKY_ID, fruit_
 SPEC_VERSION = 1
 
 
-class Appearance(TypedDict):
+class Appearance(TypedDict, total=False):
     """Peel appearance of one fruit: hue shift (fraction of the hue circle), value multiplier, BSDF roughness
-    0..1, bump strength 0..1."""
+    0..1, bump strength 0..1; then (hwangmod.scene.fruit, ``fruit_variety`` stream; absent in older specs)
+    the ripeness index 0..1 that sets the peel's hue (0 green .. 1 orange, written to scene_gt as
+    ``"ripeness"``), a texture seed, the oil-gland spacing (mm), blemish coverage 0..1, wind-scar and
+    sooty-mould strengths 0..1 (0 = none) and the calyx radius (mm). None of them changes geometry."""
 
     hue_shift: float
     value_scale: float
     roughness: float
     bump: float
+    ripeness: float
+    peel_seed: float
+    gland_mm: float
+    blemish: float
+    wind_scar: float
+    sooty_mould: float
+    calyx_mm: float
 
 
 class Fruit(TypedDict):

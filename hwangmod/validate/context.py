@@ -20,6 +20,7 @@ import numpy as np
 
 from hwangmod.bop.dataset import SceneData
 from hwangmod.bop.layout import SceneLayout
+from hwangmod.classes import ClassMap
 from hwangmod.validate.report import Finding, Sink
 
 
@@ -40,7 +41,7 @@ class ModelData:
 class RunContext:
     root: Path
     camera: dict | None  # camera.json (None when unreadable: sizes are then taken from the images)
-    obj_ids: list[int]  # of models/models_info
+    obj_ids: ClassMap  # obj_ids of models/models_info with their classes (classes.json or the default)
     models: dict[int, ModelData]
     sample: int | None  # images checked per scene (None: all)
     depth_tol: float  # mm, per-pixel |depth - model depth| at visible pixels (plus depth_scale / 2)

@@ -127,6 +127,19 @@ def _merge_camera_warning(findings: list, split_name: str, camera, cams: dict, s
     return [f for f in findings if not (f.severity == WARNING and f.message.endswith(scene_json.CAM_K_DIFFERS))]
 
 
+def _classes(root, infos, sink: Sink):
+    """The dataset's class map (classes.json checked against models_info; a bad file is an error and the
+    default names are used)."""
+    from hwangmod.bop.dataset import load_classes
+    from hwangmod.classes import as_class_map
+
+    try:
+        return load_classes(root, sorted(infos))
+    except FormatError as exc:
+        sink.format_error(exc)
+        return as_class_map(sorted(infos))
+
+
 def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = None, depth_tol: float = 2.0,
                      progress: bool = False, deep: bool = False, decode_sample: int = DECODE_SAMPLE) -> Report:
     """Check a BOP dataset (``splits`` default: all; ``sample`` images per scene; ``depth_tol`` in mm;
@@ -149,8 +162,9 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
     infos, models = check_models(root, sink)
     split.check_root_files(root, sink)
     report = Report(str(root), list(splits))
+    classes = _classes(root, infos, sink)
     for split_name in splits:
-        ctx = RunContext(root, camera, sorted(infos), models, sample, depth_tol, load_min_visib_fract(dl, split_name))
+        ctx = RunContext(root, camera, classes, models, sample, depth_tol, load_min_visib_fract(dl, split_name))
         visib, cams, found = {}, {}, []
         sids = dl.scene_ids(split_name)
         plan = decode_plan(sids, -1 if deep else decode_sample)

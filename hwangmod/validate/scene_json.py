@@ -1,12 +1,15 @@
 """Scene JSON and geometry checks: ids agree across scene_camera / scene_gt / scene_gt_info; cam_K is a
 pinhole matrix; poses are rotations, in mm and in front of the camera when visible; the world is static
-across a scene's views (cam_*_w2c consistent with cam_*_m2c within STATIC_MM / STATIC_DEG)."""
+across a scene's views (cam_*_w2c consistent with cam_*_m2c within STATIC_MM / STATIC_DEG); hwangmod's
+optional ``ripeness`` key is a number in 0..1 and separates the classes (every ripe fruit riper than every
+unripe one in a scene)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from hwangmod.bop import layout
+from hwangmod.classes import as_class_map
 from hwangmod.geometry import rotation_angle_deg
 from hwangmod.validate.context import SceneContext
 from hwangmod.validate.report import short
@@ -66,6 +69,9 @@ def _check_poses(sc: SceneContext, im_id: int) -> None:
             sink.error(f, f"{w}: cam_R_m2c is not a rotation (det {det:+.4f}, R Rᵀ ≠ I)")
         if g["obj_id"] not in sc.run.obj_ids:
             sink.error(f, f"{w}: obj_id {g['obj_id']} is not in {layout.MODELS_INFO}")
+        r = g.get("ripeness", 0.0)  # hwangmod's extra key (the toolkit ignores it)
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 1.0:
+            sink.error(f, f"{w}: ripeness {r!r} is not a number in 0..1")
         if sc.info[im_id][gt_id]["visib_fract"] <= 0:
             continue  # a hidden object may be anywhere, even behind the camera (all objects are listed)
         if t[2] <= 0:
@@ -135,3 +141,19 @@ def check_geometry(sc: SceneContext) -> None:
         _check_camera(sc, im_id)
         _check_poses(sc, im_id)
     _check_static_world(sc)
+    _check_ripeness_classes(sc)
+
+
+def _check_ripeness_classes(sc: SceneContext) -> None:
+    """The class is derived from ripeness by one threshold (r >= t: ripe), so within a scene every ripe
+    fruit's ripeness must exceed every unripe fruit's (checked without knowing t)."""
+    by: dict[str, list[float]] = {"ripe": [], "unripe": []}
+    cm = as_class_map(sc.run.obj_ids)
+    for im_id in sc.im_ids:
+        for g in sc.gt[im_id]:
+            r, c = g.get("ripeness"), cm.get(g["obj_id"])
+            if c in by and isinstance(r, (int, float)) and not isinstance(r, bool):
+                by[c].append(float(r))
+    if by["ripe"] and by["unripe"] and max(by["unripe"]) >= min(by["ripe"]):
+        sc.sink.error(sc.sl.scene_gt, f"ripeness does not agree with the classes: an unripe fruit has "
+                      f"{max(by['unripe']):.3f} >= a ripe fruit's {min(by['ripe']):.3f}")

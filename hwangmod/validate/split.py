@@ -6,7 +6,8 @@ The expectations are computed here, from the rules as docs/format.md and the BOP
 then disagrees with the validator instead of reproducing itself. Only the files' parsers are shared.
 
 * visible (valid poses): ``visib_fract >= min_visib_fract`` when the split's threshold is > 0, else
-  ``visib_fract > 0``; a class is flagged in an image when at least one of its instances is visible;
+  ``visib_fract > 0``; a class is flagged in an image when at least one of its instances is visible; one
+  column per class of the dataset's class map (classes.json), holding every obj_id of that class;
 * summary, per class: the [scene_id, im_id] pairs it is visible in, their number, its instances, its
   fully hidden instances (``visib_fract == 0``), its name (hwangmod.classes), plus the threshold;
 * test targets (the toolkit's ``enumerate_test_targets.py``): one bop19 entry per (scene, image, obj_id)
@@ -21,7 +22,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from hwangmod.bop import jsonio, layout, valid_poses
-from hwangmod.classes import class_name
+from hwangmod.classes import as_class_map
 from hwangmod.errors import FormatError
 from hwangmod.validate.context import RunContext, SceneContext
 from hwangmod.validate.report import Sink
@@ -33,17 +34,27 @@ def _visible(vf: float, threshold: float) -> bool:
     return vf >= threshold if threshold > 0 else vf > 0
 
 
-def expected_flags(pairs: dict[int, list[tuple[int, float]]], obj_ids, threshold: float) -> dict[int, list[int]]:
-    """{im_id: [0/1 per obj_id in sorted order]} from {im_id: [(obj_id, visib_fract)]}."""
-    cols = sorted(obj_ids)
-    return {im: [int(any(o == c and _visible(vf, threshold) for o, vf in lst)) for c in cols]
+def expected_columns(classes) -> list[tuple[str, list[int]]]:
+    """[(class, [obj_ids])] sorted by their smallest obj_id: the columns valid_poses.txt must have."""
+    cm = as_class_map(classes)
+    cols: dict = {}
+    for o in sorted(cm):
+        cols.setdefault(cm.name(o), []).append(o)
+    return sorted(cols.items(), key=lambda kv: kv[1][0])
+
+
+def expected_flags(pairs: dict[int, list[tuple[int, float]]], classes, threshold: float) -> dict[int, list[int]]:
+    """{im_id: [0/1 per class column]} from {im_id: [(obj_id, visib_fract)]}."""
+    cols = expected_columns(classes)
+    return {im: [int(any(o in ids and _visible(vf, threshold) for o, vf in lst)) for _, ids in cols]
             for im, lst in pairs.items()}
 
 
-def expected_summary(visib: dict, obj_ids, threshold: float) -> dict:
-    """valid_poses_summary content with string keys (as loaded from JSON)."""
+def expected_summary(visib: dict, classes, threshold: float) -> dict:
+    """valid_poses_summary content with string keys (as loaded from JSON): per obj_id, named by its class."""
+    cm = as_class_map(classes)
     out: dict = {}
-    for c in sorted(obj_ids):
+    for c in sorted(cm):
         images, inst, hidden = [], 0, 0
         for sid in sorted(visib):
             for im in sorted(visib[sid]):
@@ -52,7 +63,7 @@ def expected_summary(visib: dict, obj_ids, threshold: float) -> dict:
                 hidden += sum(vf == 0 for vf in mine)
                 if any(_visible(vf, threshold) for vf in mine):
                     images.append([sid, im])
-        out[str(c)] = {"name": class_name(c), "images": images, "num_images": len(images),
+        out[str(c)] = {"name": cm.name(c), "images": images, "num_images": len(images),
                        "instances": inst, "hidden_instances": hidden}
     out["min_visib_fract"] = float(threshold)
     return out
@@ -75,20 +86,25 @@ def check_valid_poses(sc: SceneContext) -> None:
     if not p.exists():
         return
     try:
-        obj_ids, flags = valid_poses.read_valid_poses(p)
+        cols, flags = valid_poses.read_valid_poses_columns(p)
     except FormatError as exc:
         sink.format_error(exc)
         return
-    if sorted(obj_ids) != sorted(sc.run.obj_ids):
-        sink.error(p, f"header classes {obj_ids} differ from {layout.MODELS_INFO} {sorted(sc.run.obj_ids)}")
+    want_cols = expected_columns(sc.run.obj_ids)
+    if sorted(cols) != sorted(want_cols):
+        sink.error(p, f"header classes {_fmt_cols(cols)} differ from the dataset's classes {_fmt_cols(want_cols)}")
         return
     pairs = {i: [(g["obj_id"], gi["visib_fract"]) for g, gi in zip(sc.gt[i], sc.info[i])] for i in sc.im_ids}
-    want = expected_flags(pairs, obj_ids, sc.run.min_visib_fract)
-    order = [sorted(obj_ids).index(o) for o in obj_ids]  # the file's column order
+    want = expected_flags(pairs, sc.run.obj_ids, sc.run.min_visib_fract)
+    order = [want_cols.index(c) for c in cols]  # the file's column order
     want = {i: [f[k] for k in order] for i, f in want.items()}
     for im_id in sorted(set(want) | set(flags)):
         if flags.get(im_id) != want.get(im_id):
             sink.error(p, f"image {im_id}: flags {flags.get(im_id)} but gt_info gives {want.get(im_id)}")
+
+
+def _fmt_cols(cols) -> str:
+    return " ".join(f"{','.join(map(str, ids))}:{name}" for name, ids in cols)
 
 
 def _toolkit_scene_dir(name: str) -> str | None:
