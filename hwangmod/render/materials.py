@@ -21,25 +21,12 @@ def nodes(bpy, name):
 
 
 def peel(bpy, name, app):
-    """Fruit peel: vertex colour with the instance's hue shift / value scale, roughness, noise bump."""
+    """Fruit peel (:mod:`hwangmod.render.peel`): hue from the instance's ripeness index over the model's
+    vertex-colour mottling, oil-gland bump, blemishes, calyx and stem; shading only."""
+    from hwangmod.render import peel as peel_tree
+
     mat, nt, out = nodes(bpy, name)
-    attr = nt.nodes.new("ShaderNodeVertexColor")
-    attr.layer_name = "Col"
-    hsv = nt.nodes.new("ShaderNodeHueSaturation")
-    hsv.inputs["Hue"].default_value = 0.5 + app["hue_shift"]
-    hsv.inputs["Value"].default_value = app["value_scale"]
-    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.inputs["Roughness"].default_value = app["roughness"]
-    noise = nt.nodes.new("ShaderNodeTexNoise")
-    noise.inputs["Scale"].default_value = 900.0
-    bump = nt.nodes.new("ShaderNodeBump")
-    bump.inputs["Strength"].default_value = app["bump"]
-    bump.inputs["Distance"].default_value = 0.0004
-    nt.links.new(attr.outputs["Color"], hsv.inputs["Color"])
-    nt.links.new(hsv.outputs["Color"], bsdf.inputs["Base Color"])
-    nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
-    nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
-    nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    peel_tree.build(nt, out, app)
     return mat
 
 

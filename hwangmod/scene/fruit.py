@@ -94,6 +94,13 @@ def _class_map(assets):
     return DEFAULT_CLASSES.restrict(assets.models)
 
 
+def _mean_value(colors) -> float | None:
+    """Mean HSV value (max of R, G, B, 0..1) of a model's vertex colours; None without colours."""
+    if colors is None or len(colors) == 0:
+        return None
+    return round(float(np.asarray(colors, float).max(axis=1).mean() / 255.0), 6)
+
+
 class FruitKinds:
     """The preset's fruit classes and their weights: :meth:`draw_obj_id` picks a fruit's class (main
     generator) and model (``fruit_variety`` stream), then :meth:`appearance` its peel (main generator for
@@ -111,6 +118,7 @@ class FruitKinds:
         w = np.resize(np.asarray(fr["class_weights"], float), len(self.names))
         self.weights = w / w.sum() if w.sum() > 0 else np.full(len(self.names), 1 / len(self.names))
         self.var = stream_rng(job_seed, scene_index, "fruit_variety")
+        self.model_value = {o: _mean_value(getattr(s.mesh, "colors", None)) for o, s in assets.models.items()}
 
     def draw_obj_id(self, rng) -> int:
         """The next fruit's obj_id: its class by one draw from ``rng``, its size model from the stream."""
@@ -137,4 +145,6 @@ class FruitKinds:
             "sooty_mould": float(v.uniform(0.2, 0.8)) if v.random() < fr["sooty_mould_prob"] else 0.0,
             "calyx_mm": uniform(v, fr["calyx_mm"]),
         })
+        if self.model_value.get(obj_id) is not None:
+            app["model_value"] = self.model_value[obj_id]
         return app

@@ -37,7 +37,8 @@ class Appearance(TypedDict, total=False):
     0..1, bump strength 0..1; then (hwangmod.scene.fruit, ``fruit_variety`` stream; absent in older specs)
     the ripeness index 0..1 that sets the peel's hue (0 green .. 1 orange, written to scene_gt as
     ``"ripeness"``), a texture seed, the oil-gland spacing (mm), blemish coverage 0..1, wind-scar and
-    sooty-mould strengths 0..1 (0 = none) and the calyx radius (mm). None of them changes geometry."""
+    sooty-mould strengths 0..1 (0 = none), the calyx radius (mm) and the model's mean vertex-colour value
+    0..1 (the reference the ripeness brightness is scaled from). None of them changes geometry."""
 
     hue_shift: float
     value_scale: float
@@ -50,6 +51,7 @@ class Appearance(TypedDict, total=False):
     wind_scar: float
     sooty_mould: float
     calyx_mm: float
+    model_value: float
 
 
 class Fruit(TypedDict):

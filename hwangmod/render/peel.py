@@ -1,0 +1,171 @@
+"""The citrus peel's Cycles node tree: colour from the ripeness index, micro-relief, blemishes, calyx, stem.
+
+Everything here is shading (colour, roughness, bump normal): the geometry, hence every label, is the
+model's. Coordinates are the object's own (metres, model frame: centred, stem scar at +Z), so the
+pattern is fixed to the fruit and differs per instance through ``appearance["peel_seed"]``.
+
+* Colour: the model's vertex colour (attribute ``Col``) split into hue / saturation / value; the hue is
+  replaced by the ripeness index's hue (:func:`ripeness_hue`, the ramp of
+  :func:`hwangmod.mesh.procedural.peel_rgb`: 95 deg green at r = 0, 55 at 0.6, 28 orange at 1) plus the
+  instance's hue shift and a low-frequency mottle; saturation and value (the model's mottling and darker
+  glands) are kept, value rescaled to the ripeness's brightness (0.55 .. 0.92).
+* Micro-relief: oil-gland dimples, a voronoi cell pattern at the gland spacing (``gland_mm``, ~1 mm) as a
+  bump, on top of the model's own dimples and the fine noise bump.
+* Blemishes: sparse brownish spots (``blemish`` coverage), a pale russet wind scar streak (``wind_scar``),
+  a dark sooty-mould smudge (``sooty_mould``).
+* Calyx and stem: a five-pointed dark-green star of radius ``calyx_mm`` around the +Z pole, with a
+  brown-green stem stub at its centre.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+M_PER_MM = 1e-3
+HUE_RAMP = ([0.0, 0.6, 1.0], [95.0, 55.0, 28.0])  # as hwangmod.mesh.procedural.peel_rgb, degrees
+VALUE_RAMP = ([0.0, 1.0], [0.55, 0.92])
+BLEMISH_RGB = (0.20, 0.11, 0.04)
+SCAR_RGB = (0.50, 0.42, 0.28)
+SOOTY_RGB = (0.035, 0.035, 0.03)
+CALYX_RGB = (0.07, 0.16, 0.03)
+STEM_RGB = (0.20, 0.17, 0.07)
+DEFAULTS = {"ripeness": None, "peel_seed": 0.0, "gland_mm": 1.0, "blemish": 0.0, "wind_scar": 0.0,
+            "sooty_mould": 0.0, "calyx_mm": 4.5}
+
+
+def ripeness_hue(r: float) -> float:
+    """Hue (fraction of the circle) of ripeness ``r``."""
+    return float(np.interp(r, *HUE_RAMP)) / 360.0
+
+
+def ripeness_value(r: float) -> float:
+    """HSV value of ripeness ``r`` (before mottling)."""
+    return float(np.interp(r, *VALUE_RAMP))
+
+
+class _Tree:
+    """Small helpers over a node tree: nodes with inputs set, links, maths."""
+
+    def __init__(self, nt):
+        self.nt = nt
+
+    def node(self, kind, **inputs):
+        n = self.nt.nodes.new(kind)
+        for k, v in inputs.items():
+            n.inputs[k].default_value = v
+        return n
+
+    def link(self, a, b):
+        self.nt.links.new(a, b)
+
+    def math(self, op, a, b=0.0, clamp=False):
+        n = self.nt.nodes.new("ShaderNodeMath")
+        n.operation, n.use_clamp = op, clamp
+        for i, x in enumerate((a, b)):
+            if isinstance(x, (int, float)):
+                n.inputs[i].default_value = float(x)
+            else:
+                self.link(x, n.inputs[i])
+        return n.outputs[0]
+
+    def smooth(self, x, lo, hi, out_lo=0.0, out_hi=1.0):
+        """Smoothstep of ``x`` from [lo, hi] to [out_lo, out_hi], clamped."""
+        n = self.nt.nodes.new("ShaderNodeMapRange")
+        n.interpolation_type = "SMOOTHSTEP"
+        n.clamp = True
+        self.link(x, n.inputs["Value"])
+        for k, v in (("From Min", lo), ("From Max", hi), ("To Min", out_lo), ("To Max", out_hi)):
+            n.inputs[k].default_value = v
+        return n.outputs["Result"]
+
+    def mix(self, fac, a, rgb):
+        """Colour ``a`` (socket) mixed towards the constant ``rgb`` by ``fac`` (socket)."""
+        n = self.nt.nodes.new("ShaderNodeMix")
+        n.data_type = "RGBA"
+        ins = [s for s in n.inputs if s.type == "RGBA"]
+        self.link(fac, n.inputs[0])
+        self.link(a, ins[0])
+        ins[1].default_value = (*rgb, 1.0)
+        return [s for s in n.outputs if s.type == "RGBA"][0]
+
+    def noise(self, vec, scale, detail=2.0):
+        n = self.node("ShaderNodeTexNoise", Scale=scale, Detail=detail)
+        self.link(vec, n.inputs["Vector"])
+        return n.outputs["Fac"]
+
+
+def build(nt, out, app: dict) -> None:
+    """Fill node tree ``nt`` (its output node ``out``) with the peel of appearance ``app``."""
+    a = {**DEFAULTS, **app}
+    t = _Tree(nt)
+    coord = t.node("ShaderNodeTexCoord").outputs["Object"]
+    mapping = t.node("ShaderNodeMapping")
+    s0 = a["peel_seed"] * M_PER_MM  # 0..1 m: keeps the texture coordinates float32-exact
+    mapping.inputs["Location"].default_value = (s0, 0.37 * s0, 0.0)
+    t.link(coord, mapping.inputs["Vector"])
+    p = mapping.outputs["Vector"]  # object coordinates (m), shifted per instance for the textures
+    col = t.node("ShaderNodeVertexColor")
+    col.layer_name = "Col"
+    sep = t.node("ShaderNodeSeparateColor")
+    sep.mode = "HSV"
+    t.link(col.outputs["Color"], sep.inputs["Color"])
+    comb = t.node("ShaderNodeCombineColor")
+    comb.mode = "HSV"
+    if a["ripeness"] is None:  # an older spec: the model's own hue, shifted
+        hue = t.math("ADD", sep.outputs[0], a["hue_shift"])
+        val = t.math("MULTIPLY", sep.outputs[2], a["value_scale"])
+    else:
+        mottle = t.math("MULTIPLY", t.math("SUBTRACT", t.noise(p, 25.0, 3.0), 0.5), 0.06)
+        hue = t.math("ADD", mottle, ripeness_hue(a["ripeness"]) + a["hue_shift"])
+        base = float(a.get("model_value") or ripeness_value(a["ripeness"]))  # the model's mean HSV value
+        gain = a["value_scale"] * ripeness_value(a["ripeness"]) / max(base, 1e-3)
+        val = t.math("MULTIPLY", sep.outputs[2], gain, clamp=True)
+    t.link(hue, comb.inputs[0])
+    t.link(sep.outputs[1], comb.inputs[1])
+    t.link(val, comb.inputs[2])
+    color = comb.outputs["Color"]
+    rough = t.math("ADD", 0.0, a["roughness"])
+    # blemishes: sparse spots where a mid-frequency noise exceeds a coverage-dependent threshold
+    spot_thr = 0.70 - 0.25 * a["blemish"]
+    spots = t.smooth(t.noise(p, 90.0, 4.0), spot_thr, spot_thr + 0.03)
+    color = t.mix(t.math("MULTIPLY", spots, 0.85 * min(1.0, 4 * a["blemish"])), color, BLEMISH_RGB)
+    if a["wind_scar"] > 0:  # a streak: noise stretched along one model axis
+        stretch = t.node("ShaderNodeMapping")
+        stretch.inputs["Scale"].default_value = (1.0, 0.12, 1.0)
+        t.link(p, stretch.inputs["Vector"])
+        scar = t.smooth(t.noise(stretch.outputs["Vector"], 40.0, 3.0), 0.62, 0.66, 0.0, a["wind_scar"])
+        color = t.mix(scar, color, SCAR_RGB)
+        rough = t.math("ADD", rough, t.math("MULTIPLY", scar, 0.3))
+    if a["sooty_mould"] > 0:
+        soot = t.smooth(t.noise(p, 18.0, 5.0), 0.5, 0.7, 0.0, a["sooty_mould"])
+        color = t.mix(soot, color, SOOTY_RGB)
+        rough = t.math("ADD", rough, t.math("MULTIPLY", soot, 0.35))
+    # calyx: five-pointed star around the +Z pole (object coordinates without the texture shift)
+    xyz = t.node("ShaderNodeSeparateXYZ")
+    t.link(coord, xyz.inputs[0])
+    rho = t.math("SQRT", t.math("ADD", t.math("MULTIPLY", xyz.outputs[0], xyz.outputs[0]),
+                                t.math("MULTIPLY", xyz.outputs[1], xyz.outputs[1])))
+    phi = t.math("ARCTAN2", xyz.outputs[1], xyz.outputs[0])
+    lobes = t.math("ABSOLUTE", t.math("COSINE", t.math("MULTIPLY", phi, 2.5)))
+    star_r = t.math("MULTIPLY", t.math("ADD", t.math("MULTIPLY", lobes, 0.45), 0.55), a["calyx_mm"] * M_PER_MM)
+    top = t.math("GREATER_THAN", xyz.outputs[2], 0.0)
+    rel = t.math("DIVIDE", rho, star_r)
+    calyx = t.math("MULTIPLY", t.smooth(rel, 0.85, 1.0, 1.0, 0.0), top)
+    stem = t.math("MULTIPLY", t.smooth(rho, 0.30 * a["calyx_mm"] * M_PER_MM, 0.38 * a["calyx_mm"] * M_PER_MM,
+                                       1.0, 0.0), top)
+    color = t.mix(calyx, color, CALYX_RGB)
+    color = t.mix(stem, color, STEM_RGB)
+    rough = t.math("ADD", rough, t.math("MULTIPLY", calyx, 0.2), clamp=True)
+    # micro-relief: oil-gland cells (voronoi distance: pits at the cell centres) + fine noise
+    vor = t.node("ShaderNodeTexVoronoi", Scale=1.0 / (a["gland_mm"] * M_PER_MM))
+    t.link(p, vor.inputs["Vector"])
+    height = t.math("ADD", t.math("MULTIPLY", vor.outputs["Distance"], 0.7),
+                    t.math("MULTIPLY", t.noise(p, 900.0), 0.3))
+    height = t.math("ADD", height, t.math("MULTIPLY", calyx, 0.4))
+    bump = t.node("ShaderNodeBump", Strength=min(1.0, a["bump"] + 0.15), Distance=0.0003)
+    t.link(height, bump.inputs["Height"])
+    bsdf = t.node("ShaderNodeBsdfPrincipled")
+    t.link(color, bsdf.inputs["Base Color"])
+    t.link(rough, bsdf.inputs["Roughness"])
+    t.link(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    t.link(bsdf.outputs["BSDF"], out.inputs["Surface"])
