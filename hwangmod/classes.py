@@ -115,6 +115,13 @@ def class_index(obj_id: int, classes: ClassMap | None = None) -> int:
     return (DEFAULT_CLASSES if classes is None else classes).index(obj_id)
 
 
+def class_obj_ids(classes: ClassMap | None = None) -> list[int]:
+    """Per class index (ripe 0, unripe 1), the obj_id a class-level prediction is reported as: the class's
+    smallest obj_id (the unscaled model in meshes/sizes); 0 for a class without models."""
+    cm = DEFAULT_CLASSES if classes is None else classes
+    return [min(cm.obj_ids_of(c), default=0) for c in CLASS_ORDER]
+
+
 def ripeness_class(r: float, threshold: float = DEFAULT_RIPENESS_THRESHOLD) -> str:
     """The class a ripeness index implies: "ripe" when r >= threshold."""
     return "ripe" if float(r) >= threshold else "unripe"

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.bop import jsonio, layout, valid_poses
-from hwangmod.bop.dataset import load_min_visib_fract
-from hwangmod.classes import HARVEST_RANGE_MM, class_name
+from hwangmod.bop.dataset import dataset_classes, load_min_visib_fract
+from hwangmod.classes import HARVEST_RANGE_MM
 from hwangmod.errors import HwangmodError
 
 BANDS = (("hidden", None, 0.0), ("<0.1", 0.0, 0.1), ("0.1-0.5", 0.1, 0.5), ("0.5-0.9", 0.5, 0.9), (">=0.9", 0.9, 1.01))
@@ -98,10 +98,12 @@ class ClassStats:
         }
 
 
-def split_stats(root: Path, split: str) -> tuple[dict, dict[int, ClassStats]]:
+def split_stats(root: Path, split: str, classes=None) -> tuple[dict, dict[str, ClassStats]]:
+    """-> (header, {class name: ClassStats}); ``classes`` the dataset's ClassMap (default: read it)."""
     dl = layout.DatasetLayout(root)
+    cm = dataset_classes(root) if classes is None else classes
     min_visib = load_min_visib_fract(dl, split)
-    per_class: dict[int, ClassStats] = {}
+    per_class: dict[str, ClassStats] = {}
     n_images = n_scenes = 0
     for sid in dl.scene_ids(split):
         sl = dl.scene(split, sid)
@@ -114,7 +116,7 @@ def split_stats(root: Path, split: str) -> tuple[dict, dict[int, ClassStats]]:
             if infos is None or len(infos) != len(gts):
                 raise HwangmodError(f"image {im_id}: {sl.scene_gt.name} and {sl.scene_gt_info.name} disagree "
                                     "(run hwangmod validate)", sl.scene_gt_info)
-            obj = np.array([g["obj_id"] for g in gts], int)
+            obj = np.array([cm.name(g["obj_id"]) for g in gts], object)
             vf = np.array([gi["visib_fract"] for gi in infos], float)
             dist = np.array([np.linalg.norm(g["cam_t_m2c"]) for g in gts], float)
             for o in set(obj.tolist()) | set(per_class):
@@ -129,11 +131,13 @@ def dataset_stats(root, splits=None) -> dict:
     ``splits`` (default: all); raises a one-line HwangmodError for a missing folder or split."""
     root = Path(root)
     splits = layout.DatasetLayout(root).select_splits(splits)
+    cm = dataset_classes(root)
     out = {}
     for s in splits:
-        head, per_class = split_stats(root, s)
-        head["classes"] = {class_name(o): dict(obj_id=o, **per_class[o].to_json(head["images"]))
-                           for o in sorted(per_class)}
+        head, per_class = split_stats(root, s, cm)
+        order = {c: min(cm.obj_ids_of(c) or [10**9]) for c in per_class}
+        head["classes"] = {c: dict(obj_id=order[c] if cm.obj_ids_of(c) else None, obj_ids=cm.obj_ids_of(c),
+                                   **per_class[c].to_json(head["images"])) for c in sorted(per_class, key=order.get)}
         head["_raw"] = per_class
         out[s] = head
     return out
@@ -172,10 +176,9 @@ def write_plots(stats: dict, out_dir) -> list[Path]:
     colours = {"ripe": "#e8871e", "unripe": "#5a9a2a"}
     written = []
     for s, st in stats.items():
-        raw: dict[int, ClassStats] = st["_raw"]
+        raw: dict[str, ClassStats] = st["_raw"]
         fig, ax = plt.subplots(2, 2, figsize=(10, 7))
-        for o, c in raw.items():
-            name = class_name(o)
+        for name, c in raw.items():
             col = colours.get(name)
             centres = (VISIB_BINS[:-1] + VISIB_BINS[1:]) / 2
             ax[0, 0].step(centres, c.visib_hist, where="mid", label=f"{name} (+{c.hidden} hidden)", color=col)

@@ -13,6 +13,7 @@ from scipy.spatial import cKDTree
 
 from hwangmod.bop import dataset as bop_dataset
 from hwangmod.bop import jsonio, layout, targets
+from hwangmod.classes import ClassMap, as_class_map
 
 
 @dataclass
@@ -34,6 +35,12 @@ class SplitGT:
     models: dict  # obj_id -> Model
     width: int
     height: int
+    classes: ClassMap | None = None  # the dataset's class map (classes.json; None: the default)
+
+    @property
+    def class_map(self) -> ClassMap:
+        """The class map, the default one (over the models) when none was loaded."""
+        return self.classes if self.classes is not None else as_class_map(sorted(self.models))
 
     def depth(self, scene: int, im: int) -> np.ndarray:
         from hwangmod.bop.images import load_depth
@@ -68,7 +75,8 @@ def load_split(root, split: str) -> SplitGT:
                                  "infos": sc.gt_info[im]}
     tp = dl.targets("bop19")
     tg = jsonio.load_targets(tp) if split.startswith("test") and tp.exists() else targets.targets_bop19(scenes)
-    return SplitGT(root, split, images, tg, load_models(root), cam["width"], cam["height"])
+    return SplitGT(root, split, images, tg, load_models(root), cam["width"], cam["height"],
+                   bop_dataset.dataset_classes(root))
 
 
 def group_results(results) -> dict:

@@ -110,7 +110,7 @@ def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
     return {"targets": len(gt.targets), "valid_gts": n_valid, "estimates": len(results), "bop19": ar,
             "recall_mssd": dict(zip(map(float, MSSD_THRESHOLDS), rec_mssd.tolist())),
             "recall_mspd": dict(zip(map(float, MSPD_THRESHOLDS), rec_mspd.tolist())),
-            "accuracy": accuracy_table(per_instance), "instances": per_instance, "times": _times(results)}
+            "accuracy": accuracy_table(per_instance, gt.class_map), "instances": per_instance, "times": _times(results)}
 
 
 def _paper_errors(tgt, img, ests, valid, m, K) -> list[dict]:
@@ -136,17 +136,18 @@ def _paper_errors(tgt, img, ests, valid, m, K) -> list[dict]:
     return out
 
 
-def accuracy_table(per_instance: list[dict]) -> dict:
-    """{class name | "mean": {ADD, ADD-S, ADD(-S), 5cm5deg, proj5px, instances}} in %."""
+def accuracy_table(per_instance: list[dict], classes=None) -> dict:
+    """{class name | "mean": {ADD, ADD-S, ADD(-S), 5cm5deg, proj5px, instances}} in %, per class of
+    ``classes`` (a ClassMap; default obj 1 ripe, 2 unripe): every size model of a class counts for it."""
     table = {}
-    objs = sorted({r["obj_id"] for r in per_instance})
-    for o in objs:
-        rs = [r for r in per_instance if r["obj_id"] == o]
+    name = (lambda o: class_name(o, classes))
+    for c in dict.fromkeys(name(o) for o in sorted({r["obj_id"] for r in per_instance})):
+        rs = [r for r in per_instance if name(r["obj_id"]) == c]
         d = np.array([r["diameter"] for r in rs])
         add, adi = np.array([r["add"] for r in rs]), np.array([r["adi"] for r in rs])
         sym = np.array([r["symmetric"] for r in rs])
         re_, te_ = np.array([r["re"] for r in rs]), np.array([r["te"] for r in rs])
-        table[class_name(o)] = {
+        table[c] = {
             "ADD": 100 * float(np.mean(add < ADD_FRACTION * d)),
             "ADD-S": 100 * float(np.mean(adi < ADD_FRACTION * d)),
             "ADD(-S)": 100 * float(np.mean(np.where(sym, adi, add) < ADD_FRACTION * d)),

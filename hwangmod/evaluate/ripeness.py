@@ -1,6 +1,7 @@
 """``hwangmod eval ripeness``: is each fruit found, and is its ripeness right?
 
-Detections (rows of a BOP19 results CSV, class = obj_id) and GT fruit (instances with visib_fract >= 0.1,
+Detections (rows of a BOP19 results CSV, class = the obj_id's class in the dataset's classes.json, so
+a detection of any size model of the right class is correct) and GT fruit (instances with visib_fract >= 0.1,
 the targets rule; less visible ones are ignored, as in BOP24) are compared by the 2D IoU of their
 projected model boxes (:func:`hwangmod.boxes.projected_box`, the box training targets and tracking use too;
 a pose with no model point in front of the camera has no box and matches nothing). Per image, detections
@@ -17,7 +18,6 @@ import numpy as np
 
 from hwangmod.bop.targets import TARGET_MIN_VISIB
 from hwangmod.boxes import iou_matrix, projected_box
-from hwangmod.classes import class_name
 from hwangmod.evaluate.data import SplitGT
 
 MIN_VISIB = TARGET_MIN_VISIB  # GT fruit less visible than this are ignored (the targets rule)
@@ -30,9 +30,11 @@ def _box(K, R, t, pts) -> np.ndarray:
 
 
 def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float = 0.0) -> dict:
+    cm = gt.class_map
     obj_ids = sorted(gt.models)
-    idx = {o: i for i, o in enumerate(obj_ids)}
-    n = len(obj_ids)
+    names = list(dict.fromkeys(cm.name(o) for o in obj_ids))  # classes, in obj_id order (ripe, unripe)
+    idx = {o: names.index(cm.name(o)) for o in obj_ids}  # obj_id -> its class's row/column
+    n = len(names)
     conf = np.zeros((n + 1, n + 1), int)  # rows GT class (+ spurious), cols predicted (+ missed)
     per_scene: dict = {}
     dets: dict = {}
@@ -65,16 +67,15 @@ def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float =
                 continue
             conf[idx[gts[best][0]], idx[d["obj_id"]]] += 1
             sc["found"] += 1
-            sc["correct"] += gts[best][0] == d["obj_id"]
+            sc["correct"] += idx[gts[best][0]] == idx[d["obj_id"]]
         for j, (o, _, eligible) in enumerate(gts):
             if j not in used and eligible:
                 conf[idx[o], n] += 1
-    names = [class_name(o) for o in obj_ids]
     cls = {}
-    for o, i in idx.items():
+    for i, name in enumerate(names):
         n_gt = int(conf[i].sum())
         n_pred = int(conf[:, i].sum())
-        cls[class_name(o)] = {"gt": n_gt, "detected_as": n_pred, "correct": int(conf[i, i]),
+        cls[name] = {"gt": n_gt, "detected_as": n_pred, "correct": int(conf[i, i]),
                               "recall": conf[i, i] / n_gt if n_gt else None,
                               "precision": conf[i, i] / n_pred if n_pred else None,
                               "missed": int(conf[i, n])}

@@ -35,8 +35,9 @@ class Detection:
     t: np.ndarray  # (3,) mm
 
 
-def decode(out: dict, K_net: np.ndarray, min_score: float = 0.3, max_det: int = 30) -> list[tuple]:
-    """Network outputs of one image -> [(obj_id, score, box_net, R, t)] (box in network pixels)."""
+def decode(out: dict, K_net: np.ndarray, min_score: float = 0.3, max_det: int = 30, class_obj_ids=(1, 2)) -> list[tuple]:
+    """Network outputs of one image -> [(obj_id, score, box_net, R, t)] (box in network pixels); heatmap
+    channel c is reported as obj_id ``class_obj_ids[c]`` (the training set's class map)."""
     heat = torch.sigmoid(out["cls"][0])
     peak = torch.nn.functional.max_pool2d(heat[None], 3, 1, 1)[0]
     keep = (heat == peak) & (heat >= min_score)
@@ -55,7 +56,7 @@ def decode(out: dict, K_net: np.ndarray, min_score: float = 0.3, max_det: int = 
     t = translation_from_centre(uv, torch.exp(tr[:, 2]) * 1000.0, K)
     R = axis_angle_to_matrix(rot)
     boxes = torch.stack([cx - box[:, 0], cy - box[:, 1], cx + box[:, 2], cy + box[:, 3]], 1)
-    return [(int(cc) + 1, float(ss), bb.numpy().astype(float), RR.numpy().astype(float), tt.numpy().astype(float))
+    return [(int(class_obj_ids[int(cc)]), float(ss), bb.numpy().astype(float), RR.numpy().astype(float), tt.numpy().astype(float))
             for cc, ss, bb, RR, tt in zip(c, s, boxes.detach(), R.detach(), t.detach())]
 
 
@@ -71,6 +72,7 @@ class Predictor:
         torch.set_num_threads(max(1, int(threads)))
         self.cfg = PoseConfig(**ck["config"])
         self.size = tuple(ck["size"])
+        self.class_obj_ids = list(ck.get("class_obj_ids", [1, 2]))  # older checkpoints: obj_id = index + 1
         self.model = EfficientPose(self.cfg)
         self.model.load_state_dict(ck["model"])
         self.model.eval()
@@ -83,7 +85,7 @@ class Predictor:
         sx, sy = W / W0, H / H0
         im = cv2.resize(rgb, (W, H), interpolation=cv2.INTER_AREA) if (W, H) != (W0, H0) else rgb
         x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float()[None] / 255.0
-        dets = decode(self.model(x), scale_intrinsics(K, sx, sy), self.min_score)
+        dets = decode(self.model(x), scale_intrinsics(K, sx, sy), self.min_score, class_obj_ids=self.class_obj_ids)
         out = []
         for o, s, b, R, t in dets:
             box = np.array([(b[0] + 0.5) / sx - 0.5, (b[1] + 0.5) / sy - 0.5, (b[2] + 0.5) / sx - 0.5, (b[3] + 0.5) / sy - 0.5])

@@ -24,7 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.atomic import atomic_path, write_text_atomic
+from hwangmod.bop.dataset import dataset_classes
 from hwangmod.boxes import projected_box
+from hwangmod.classes import class_index, class_obj_ids
 from hwangmod.errors import HwangmodError, require
 from hwangmod.geometry import project_cam
 
@@ -64,8 +66,10 @@ class ModelPoints:
                    {int(o): v["symmetric"] for o, v in d.items()})
 
 
-def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_visib: float = 0.1) -> dict:
-    """Targets of one (network-size) sample; see the module docstring."""
+def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_visib: float = 0.1,
+           classes=None) -> dict:
+    """Targets of one (network-size) sample; see the module docstring. The heatmap channel of an instance
+    is its class index in ``classes`` (the dataset's ClassMap: ripe 0, unripe 1; default obj_id - 1)."""
     w, h = W // STRIDE, H // STRIDE
     hm = np.zeros((num_classes, h, w), np.float32)
     K = item["K"]
@@ -83,7 +87,9 @@ def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_vi
         sigma = max(0.5, min(box[2] - box[0], box[3] - box[1]) / STRIDE / 6.0)
         ys, xs = np.mgrid[0:h, 0:w]
         g = np.exp(-((xs - i) ** 2 + (ys - j) ** 2) / (2 * sigma**2)).astype(np.float32)
-        c = int(o) - 1
+        c = class_index(o, classes)
+        if not 0 <= c < num_classes:
+            continue
         hm[c] = np.maximum(hm[c], g)
         hm[c, j, i] = 1.0
         cxp, cyp = (i + 0.5) * STRIDE, (j + 0.5) * STRIDE
@@ -106,6 +112,7 @@ class Trainer:
         self.size = input_size(self.cfg, W0, H0)
         self.ds = BopDataset(dataset_root, split, size=self.size, cache=True)
         self.mp = ModelPoints.from_dataset(dataset_root)
+        self.classes = dataset_classes(dataset_root)
         self.seed, self.batch, self.lr, self.min_visib = seed, batch, lr, min_visib
         self.augment, self.progress = augment, progress
         torch.manual_seed(seed)
@@ -130,7 +137,7 @@ class Trainer:
         imgs, hms, inst = [], [], []
         for b, k in enumerate(idxs):
             it = self._sample(int(k), rng)
-            enc = encode(it, W, H, self.mp, self.cfg.num_classes, self.min_visib)
+            enc = encode(it, W, H, self.mp, self.cfg.num_classes, self.min_visib, self.classes)
             imgs.append(it["image"])
             hms.append(enc["hm"])
             for e in enc["inst"]:
@@ -228,6 +235,7 @@ class Trainer:
         """Checkpoint to ``path``, atomically (a crash mid-write leaves the previous checkpoint)."""
         with atomic_path(path) as tmp:
             torch.save({"config": self.cfg.to_dict(), "size": list(self.size), "model": self.model.state_dict(),
+                        "class_obj_ids": class_obj_ids(self.classes),
                         "optimizer": self.opt.state_dict(), "epoch": self.epoch, "step": self.step, "seed": self.seed,
                         "history": self.history, "models": self.mp.to_json(), "lr": self.lr, "batch": self.batch}, tmp)
 

@@ -32,12 +32,13 @@ class Plan:
 
 
 def plan_frame(classes, t_mm, threshold_mm: float = HARVEST_RANGE_MM, tool_point_mm=(0.0, 0.0, 0.0),
-               in_harvest: bool = False, hysteresis_mm: float = 0.0) -> Plan:
-    """One frame's decision (stateless; pass ``in_harvest`` for hysteresis)."""
+               in_harvest: bool = False, hysteresis_mm: float = 0.0, ripe_ids=(RIPE,)) -> Plan:
+    """One frame's decision (stateless; pass ``in_harvest`` for hysteresis). ``classes``: each fruit's
+    obj_id; ``ripe_ids``: the obj_ids of class "ripe" (the dataset's classes.json; default obj 1)."""
     classes = np.asarray(classes, int).reshape(-1)
     if classes.size == 0:
         return Plan(NO_FRUIT)
-    ripe = np.flatnonzero(classes == RIPE)
+    ripe = np.flatnonzero(np.isin(classes, np.asarray(list(ripe_ids), int)))
     if ripe.size == 0:
         return Plan(GREEN)
     d = np.linalg.norm(np.asarray(t_mm, float).reshape(-1, 3)[ripe] - np.asarray(tool_point_mm, float), axis=1)
@@ -52,13 +53,16 @@ def plan_frame(classes, t_mm, threshold_mm: float = HARVEST_RANGE_MM, tool_point
 class HarvestPlanner:
     """Stateful wrapper of :func:`plan_frame` that remembers the mode for hysteresis."""
 
-    def __init__(self, threshold_mm: float = HARVEST_RANGE_MM, hysteresis_mm: float = 0.0, tool_point_mm=(0.0, 0.0, 0.0)):
+    def __init__(self, threshold_mm: float = HARVEST_RANGE_MM, hysteresis_mm: float = 0.0, tool_point_mm=(0.0, 0.0, 0.0),
+                 ripe_ids=(RIPE,)):
         if threshold_mm <= 0 or hysteresis_mm < 0:
             raise ValueError("threshold_mm must be > 0 and hysteresis_mm >= 0")
         self.threshold_mm, self.hysteresis_mm, self.tool = threshold_mm, hysteresis_mm, tool_point_mm
+        self.ripe_ids = tuple(ripe_ids)
         self.mode = NO_FRUIT
 
     def step(self, classes, t_mm) -> Plan:
-        p = plan_frame(classes, t_mm, self.threshold_mm, self.tool, self.mode == HARVEST, self.hysteresis_mm)
+        p = plan_frame(classes, t_mm, self.threshold_mm, self.tool, self.mode == HARVEST, self.hysteresis_mm,
+                       self.ripe_ids)
         self.mode = p.mode
         return p

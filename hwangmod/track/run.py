@@ -92,7 +92,7 @@ def track_split(gt: SplitGT, dets: dict, out_dir, max_age: int = 1, min_hits: in
     results = {}
     for sid, frames in scene_frames(gt).items():
         sort = Sort(max_age=max_age, min_hits=min_hits, iou_threshold=iou)
-        planner = HarvestPlanner(threshold_mm, hysteresis_mm)
+        planner = HarvestPlanner(threshold_mm, hysteresis_mm, ripe_ids=gt.class_map.obj_ids_of("ripe"))
         mot, modes = [], []
         for im in frames:
             boxes, scores, classes, t = dets.get((sid, im), empty)
@@ -119,7 +119,7 @@ def draw_frames(gt: SplitGT, tracked: dict, out_dir, gif: bool = True, max_frame
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    colours = {1: (230, 120, 20), 2: (60, 170, 40)}
+    colours = {"ripe": (230, 120, 20), "unripe": (60, 170, 40)}
     banner = {"harvest": (200, 40, 40), "navigation": (40, 90, 200), "green class": (60, 140, 60), "no fruit": (90, 90, 90)}
     for sid, res in tracked.items():
         sl = layout.DatasetLayout(gt.root).scene(gt.split, sid)
@@ -134,7 +134,7 @@ def draw_frames(gt: SplitGT, tracked: dict, out_dir, gif: bool = True, max_frame
                 im = cv2.resize(im, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
             order = {tid: k + 1 for k, tid in enumerate(m["harvest_order"])}
             for i, x, y, w, h in by_frame.get(m["im_id"], []):
-                c = colours.get(m["tracks"].get(str(i), {}).get("obj_id"), (255, 255, 255))
+                c = colours.get(gt.class_map.name(m["tracks"].get(str(i), {}).get("obj_id", 0)), (255, 255, 255))
                 p0, p1 = (int(x * scale), int(y * scale)), (int((x + w) * scale), int((y + h) * scale))
                 cv2.rectangle(im, p0, p1, c, 2)
                 label = f"#{order[i]}" if i in order else f"id {i}"
