@@ -147,7 +147,7 @@ def _check_writable(out: Path):
 
 
 def job_classes(spec: JobSpec) -> ClassMap:
-    """The job's class map: ``<models>/classes.json`` checked against its models_info.json (absent: obj 1
+    """The job's class map: ``<models>/classes.json`` checked against its models (absent: obj 1
     ripe, obj 2 unripe), limited to the preset's ``[fruit] classes``. A map naming a model that does not
     exist, or an unknown class, is a FormatError naming the file (exit 2)."""
     models = Path(spec.job["models"])
