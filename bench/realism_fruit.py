@@ -89,13 +89,13 @@ def shots(assets, before: bool):
                        "appearance": _app(r, bl, model_value=mv[o])})
         x += d / 2 + 4
     cx = (fruits[0]["t"][0] + fruits[-1]["t"][0]) / 2
-    strip = _spec(320, 120, intrinsics(300.0, 300.0, 159.5, 59.5), fruits, [cx, -560.0, 60.0], [cx, 0.0, 0.0])
+    strip = _spec(320, 120, intrinsics(300.0, 300.0, 159.5, 59.5), fruits, [cx, -420.0, 70.0], [cx, 0.0, 0.0])
     k2 = intrinsics(330.0, 330.0, 79.5, 59.5)
     top = _spec(160, 120, k2, [{"obj_id": 1, "model": "", "R": np.eye(3), "t": np.zeros(3),
-                                "appearance": _app(0.85, 0.05, model_value=mv[1])}], [0.0, -70.0, 120.0], [0.0, 0.0, 22.0])
+                                "appearance": _app(0.85, 0.05, model_value=mv[1])}], [0.0, -55.0, 150.0], [0.0, 0.0, 18.0])
     blem = _spec(160, 120, k2, [{"obj_id": 1, "model": "", "R": _rot_x(-20), "t": np.zeros(3),
                                  "appearance": _app(0.7, 0.35, 0.9, 0.6, seed=37.0, model_value=mv[1])}],
-                 [30.0, -140.0, 20.0], [0.0, 0.0, 0.0])
+                 [40.0, -190.0, 20.0], [0.0, 0.0, 0.0])
     return [(strip, (0, 0)), (top, (120, 0)), (blem, (120, 160))]
 
 
