@@ -1,9 +1,13 @@
-"""Regenerate the default meshes in this folder: python meshes/regenerate.py"""
+"""Regenerate the default meshes in this folder: python meshes/regenerate.py [--sizes]
 
+``--sizes`` rebuilds only meshes/sizes/ (three sizes per class and classes.json) from meshes/models."""
+
+import sys
 from pathlib import Path
 
-from hwangmod.mesh.assets import build
+from hwangmod.mesh.assets import build, build_sizes
 
 if __name__ == "__main__":
-    for p in build(Path(__file__).resolve().parent):
+    here = Path(__file__).resolve().parent
+    for p in (build_sizes(here) if "--sizes" in sys.argv[1:] else build(here)):
         print("wrote", p)

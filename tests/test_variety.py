@@ -327,3 +327,34 @@ def test_rendered_hue_moves_green_to_orange_with_ripeness():
     assert all(a > b + 5 for a, b in zip(hues, hues[1:])), hues
     assert hues[0] > 90 and hues[-1] < 60, hues
     assert all((m == masks[0]).all() for m in masks) and masks[0].sum() > 300
+
+
+def test_sizes_folder_is_reproducible(tmp_path):
+    """meshes/regenerate.py --sizes (mesh.assets.build_sizes) rebuilds meshes/sizes byte for byte."""
+    from hwangmod.mesh.assets import build_sizes
+
+    for kind in ("models", "models_eval"):
+        shutil.copytree(REPO / "meshes" / kind, tmp_path / kind)
+    written = build_sizes(tmp_path)
+    assert len(written) == 15
+    for p in sorted((REPO / "meshes" / "sizes").rglob("*")):
+        if p.is_file():
+            rel = p.relative_to(REPO / "meshes")
+            assert (tmp_path / rel).read_bytes() == p.read_bytes(), rel
+
+
+def test_train_targets_use_the_class_index():
+    """The heatmap channel is the class of the map (obj 5 -> ripe 0, obj 4 -> unripe 1), not obj_id - 1."""
+    pytest.importorskip("torch")
+    from hwangmod.pose.train import ModelPoints, encode
+
+    pts = {o: np.random.default_rng(o).normal(0, 20, (64, 3)) for o in range(1, 7)}
+    mp = ModelPoints(pts, {o: 60.0 for o in pts}, {o: True for o in pts})
+    K = np.array([[300.0, 0, 64], [0, 300.0, 48], [0, 0, 1]])
+    item = {"K": K, "obj_ids": [5, 4], "R": [np.eye(3)] * 2, "t": [np.array([-30.0, 0, 500]), np.array([30.0, 0, 500])],
+            "visib_fract": [1.0, 1.0]}
+    enc = encode(item, 128, 96, mp, 2, classes=ClassMap(SIZE_MAP))
+    peaks = [np.unravel_index(np.argmax(enc["hm"][c]), enc["hm"][c].shape) for c in (0, 1)]
+    assert enc["hm"].max(axis=(1, 2)).tolist() == [1.0, 1.0]
+    assert peaks[0][1] < peaks[1][1]  # ripe (obj 5, left) in channel 0, unripe (obj 4, right) in channel 1
+    assert encode(item, 128, 96, mp, 2)["hm"].max() == 0.0  # the default map has no obj 4 / 5: no targets

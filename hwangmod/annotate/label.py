@@ -27,7 +27,7 @@ from hwangmod.annotate.calibrate import load_calibration
 from hwangmod.annotate.masks import annotate_image, label_poses
 from hwangmod.annotate.pnp import solve_pose
 from hwangmod.bop import images, jsonio, layout
-from hwangmod.bop.dataset import load_models
+from hwangmod.bop.dataset import load_classes, load_models
 from hwangmod.bop.writer import dataset_name, rebuild_scene_files, write_image, write_split_files
 from hwangmod.errors import FormatError, HwangmodError
 from hwangmod.geometry import project_cam
@@ -108,7 +108,10 @@ def add_image(dataset, split: str, image, camera_json, points_json, scene_id: in
     jsonio.save_scene_camera(sl.scene_camera, cams)
     jsonio.save_scene_gt(sl.scene_gt, sgt)
     jsonio.save_scene_gt_info(sl.scene_gt_info, sinfo)
-    obj_ids = sorted(info)
+    own_map = (models_dir / layout.CLASSES_JSON).exists()  # --models carries a class map, else the dataset's
+    obj_ids = load_classes(models_dir if own_map else dl.root, sorted(info))  # a ClassMap: valid poses per class
+    if own_map and not dl.classes.exists():
+        shutil.copyfile(models_dir / layout.CLASSES_JSON, dl.classes)
     rebuild_scene_files(sl, dataset_name(dataset, "real"), obj_ids, W, H)
     if not dl.camera.exists():
         jsonio.save_camera(dl.camera, W, H, K, depth_scale)
