@@ -358,3 +358,29 @@ def test_train_targets_use_the_class_index():
     assert enc["hm"].max(axis=(1, 2)).tolist() == [1.0, 1.0]
     assert peaks[0][1] < peaks[1][1]  # ripe (obj 5, left) in channel 0, unripe (obj 4, right) in channel 1
     assert encode(item, 128, 96, mp, 2)["hm"].max() == 0.0  # the default map has no obj 4 / 5: no targets
+
+
+def test_validate_checks_ripeness(tmp_path, sized, capsys):
+    """Out of 0..1, or a ripe fruit less ripe than an unripe one of the same scene -> an error finding."""
+    ds = tmp_path / "ds"
+    shutil.copytree(sized.out, ds)
+    p = layout.DatasetLayout(ds).scene("train_pbr", 0).scene_gt
+    good = p.read_text()
+    d = json.loads(good)
+    d["0"][0]["ripeness"] = 1.5
+    p.write_text(json.dumps(d))
+    assert main(["validate", str(ds)]) == 1
+    assert "ripeness 1.5 is not a number in 0..1" in capsys.readouterr().out
+    d = json.loads(good)
+    lst = [e for im in d.values() for e in im]
+    ripe = next(e for e in lst if SIZE_MAP[e["obj_id"]] == "ripe")
+    unripe = next(e for e in lst if SIZE_MAP[e["obj_id"]] == "unripe")
+    for im in d.values():
+        for e in im:
+            if e["obj_id"] == ripe["obj_id"]:
+                e["ripeness"] = 0.2
+            if e["obj_id"] == unripe["obj_id"]:
+                e["ripeness"] = 0.3
+    p.write_text(json.dumps(d))
+    assert main(["validate", str(ds)]) == 1
+    assert "ripeness does not agree with the classes" in capsys.readouterr().out
