@@ -4,8 +4,8 @@ Everything here is shading (colour, roughness, bump normal): the geometry, hence
 model's. Coordinates are the object's own (metres, model frame: centred, stem scar at +Z), so the
 pattern is fixed to the fruit and differs per instance through ``appearance["peel_seed"]``.
 
-* Colour: the model's vertex colour (attribute ``Col``) split into hue / saturation / value; the hue is
-  replaced by the ripeness index's hue (:func:`ripeness_hue`, the ramp of
+* Colour: the model's vertex colour (attribute ``Col``, linear in the shader) split into hue / saturation /
+  value; the hue is replaced by the ripeness index's hue (:func:`ripeness_hue`, the ramp of
   :func:`hwangmod.mesh.procedural.peel_rgb`: 95 deg green at r = 0, 55 at 0.6, 28 orange at 1) plus the
   instance's hue shift and a low-frequency mottle; saturation and value (the model's mottling and darker
   glands) are kept, value rescaled to the ripeness's brightness (0.55 .. 0.92).
@@ -18,6 +18,8 @@ pattern is fixed to the fruit and differs per instance through ``appearance["pee
 """
 
 from __future__ import annotations
+
+import colorsys
 
 import numpy as np
 
@@ -33,9 +35,16 @@ DEFAULTS = {"ripeness": None, "peel_seed": 0.0, "gland_mm": 1.0, "blemish": 0.0,
             "sooty_mould": 0.0, "calyx_mm": 4.5}
 
 
+def _linear(c: float) -> float:
+    """sRGB component -> linear (the shader works on linear colour; vertex colours are stored as sRGB)."""
+    return c / 12.92 if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+
+
 def ripeness_hue(r: float) -> float:
-    """Hue (fraction of the circle) of ripeness ``r``."""
-    return float(np.interp(r, *HUE_RAMP)) / 360.0
+    """Hue (fraction of the circle) of ripeness ``r`` in *linear* RGB: the ramp's sRGB hue (as the models'
+    vertex colours, saturation 0.85) converted, so the displayed (sRGB) hue follows the ramp."""
+    rgb = colorsys.hsv_to_rgb(float(np.interp(r, *HUE_RAMP)) / 360.0, 0.85, ripeness_value(r))
+    return colorsys.rgb_to_hsv(*(_linear(c) for c in rgb))[0]
 
 
 def ripeness_value(r: float) -> float:
@@ -117,8 +126,8 @@ def build(nt, out, app: dict) -> None:
     else:
         mottle = t.math("MULTIPLY", t.math("SUBTRACT", t.noise(p, 25.0, 3.0), 0.5), 0.06)
         hue = t.math("ADD", mottle, ripeness_hue(a["ripeness"]) + a["hue_shift"])
-        base = float(a.get("model_value") or ripeness_value(a["ripeness"]))  # the model's mean HSV value
-        gain = a["value_scale"] * ripeness_value(a["ripeness"]) / max(base, 1e-3)
+        base = float(a.get("model_value") or ripeness_value(a["ripeness"]))  # the model's mean sRGB value
+        gain = a["value_scale"] * _linear(ripeness_value(a["ripeness"])) / max(_linear(base), 1e-3)  # linear
         val = t.math("MULTIPLY", sep.outputs[2], gain, clamp=True)
     t.link(hue, comb.inputs[0])
     t.link(sep.outputs[1], comb.inputs[1])
