@@ -384,3 +384,19 @@ def test_validate_checks_ripeness(tmp_path, sized, capsys):
     p.write_text(json.dumps(d))
     assert main(["validate", str(ds)]) == 1
     assert "ripeness does not agree with the classes" in capsys.readouterr().out
+
+
+def test_one_class_job_writes_a_consistent_map(tmp_path):
+    """A preset with only ripe fruit over meshes/sizes: models/ holds obj 1, 3, 5 and classes.json exactly them."""
+    preset = tmp_path / "preset_ripe.toml"
+    text = (REPO / "scenes" / "volume.toml").read_text()
+    preset.write_text(text.replace('classes = ["ripe", "unripe"]', 'classes = ["ripe"]').replace("class_weights = [1.0, 1.0]", "class_weights = [1.0]"))
+    job = _sizes_job(tmp_path, "ripe", scenes=1)
+    job.write_text(job.read_text().replace(str(REPO / "scenes" / "volume.toml"), str(preset)))
+    render_job(job, progress=False)
+    root = load_job(job).out
+    assert json.loads((root / "classes.json").read_text()) == {"1": "ripe", "3": "ripe", "5": "ripe"}
+    assert sorted(jsonio.load_models_info(root / "models" / "models_info.json")) == [1, 3, 5]
+    assert main(["validate", str(root)]) == 0
+    sl = layout.DatasetLayout(root).scene("train_pbr", 0)
+    assert sl.valid_poses.read_text().splitlines()[0] == "im_id 1,3,5:ripe"

@@ -151,15 +151,17 @@ def finalize_split(root, split: str, obj_ids, width: int, height: int, K, depth_
     jsonio.save_camera(dl.camera, width, height, K, depth_scale)
     for kind, src in models_dirs.items():
         copy_models(dl, kind, src, obj_ids)
-    copy_classes(dl, models_dirs.get(layout.MODELS))
+    copy_classes(dl, models_dirs.get(layout.MODELS), obj_ids)
     return write_split_files(root, split, obj_ids, min_visib_fract)
 
 
-def copy_classes(dl: layout.DatasetLayout, models_src) -> None:
-    """The job's ``<models>/classes.json`` to the dataset root (atomically); nothing when it has none."""
-    src = Path(models_src) / layout.CLASSES_JSON if models_src else None
-    if src is not None and src.is_file():
-        copy_atomic(src, dl.classes)
+def copy_classes(dl: layout.DatasetLayout, models_src, obj_ids) -> None:
+    """The job's ``<models>/classes.json``, limited to the ``obj_ids`` the dataset's models/ holds, to the
+    dataset root (atomically); nothing when the models folder has none (the default map holds)."""
+    from hwangmod.bop.dataset import load_classes
+
+    if models_src and (Path(models_src) / layout.CLASSES_JSON).is_file():
+        jsonio.save_json(dl.classes, load_classes(models_src).restrict(obj_ids).to_json())
 
 
 def write_split_files(root, split: str, obj_ids, min_visib_fract: float = 0.0) -> dict:

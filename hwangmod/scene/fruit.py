@@ -89,8 +89,8 @@ def _defaults(fr: dict) -> dict:
 def _class_map(assets):
     """The class map of the assets' models folder (its classes.json), limited to the loaded models."""
     d = getattr(assets, "models_dir", "")
-    if d:
-        return load_classes(d, sorted(assets.models))
+    if d:  # the folder's map (checked against its models by the job), limited to the models loaded
+        return load_classes(d).restrict(assets.models)
     return DEFAULT_CLASSES.restrict(assets.models)
 
 
