@@ -400,3 +400,20 @@ def test_one_class_job_writes_a_consistent_map(tmp_path):
     assert main(["validate", str(root)]) == 0
     sl = layout.DatasetLayout(root).scene("train_pbr", 0)
     assert sl.valid_poses.read_text().splitlines()[0] == "im_id 1,3,5:ripe"
+
+
+def test_predict_reports_the_class_obj_id():
+    """decode: heatmap channel c -> the map's obj_id for class c (training with classes.json), else c + 1."""
+    torch = pytest.importorskip("torch")
+    from hwangmod.classes import class_obj_ids
+    from hwangmod.pose.predict import decode
+
+    out = {"cls": torch.full((1, 2, 6, 8), -10.0), "trans": torch.zeros((1, 3, 6, 8)),
+           "rot": torch.zeros((1, 3, 6, 8)), "box": torch.zeros((1, 4, 6, 8))}
+    out["cls"][0, 0, 2, 3] = 10.0  # one ripe peak
+    out["cls"][0, 1, 4, 6] = 10.0  # one unripe peak
+    K = np.array([[100.0, 0, 32], [0, 100.0, 24], [0, 0, 1]])
+    assert sorted(d[0] for d in decode(out, K)) == [1, 2]
+    cm = ClassMap({3: "ripe", 4: "unripe", 5: "ripe", 6: "unripe"})
+    assert class_obj_ids(cm) == [3, 4]
+    assert sorted(d[0] for d in decode(out, K, class_obj_ids=class_obj_ids(cm))) == [3, 4]
