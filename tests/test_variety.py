@@ -160,7 +160,7 @@ def test_ripeness_in_scene_gt_and_classes_json_at_root(sized):
     for sid in dl.scene_ids("train_pbr"):
         raw = json.loads(dl.scene("train_pbr", sid).scene_gt.read_text())
         spec = json.loads(dl.scene("train_pbr", sid).scene_spec.read_text())
-        for im, lst in raw.items():
+        for lst in raw.values():
             for g, e in enumerate(lst):
                 r = e["ripeness"]
                 assert 0.0 <= r <= 1.0 and ripeness_class(r) == SIZE_MAP[e["obj_id"]]
