@@ -181,7 +181,7 @@ def _job(d: Path, a, preset: str | None = None, scenes: int | None = None, width
         scene = d / "bench.toml"
     else:
         scene = REPO / "scenes" / f"{preset}.toml"
-    models = REPO / ("meshes/models_sizes" if preset == "orchard" and (REPO / "meshes/models_sizes").is_dir()
+    models = REPO / ("meshes/sizes/models" if preset == "orchard" and (REPO / "meshes/sizes/models").is_dir()
                      else "meshes/models")
     (d / f"{name}.toml").write_text(f"""
 [job]

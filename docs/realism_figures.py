@@ -28,7 +28,7 @@ OUT = REPO / "docs" / "images" / "realism"
 
 def _job(d: Path, name: str, preset: str, scenes: int, views: int, w: int, h: int, spp: int, extra: str = "",
          seed: int = 11) -> Path:
-    models = REPO / ("meshes/models_sizes" if (REPO / "meshes/models_sizes").is_dir() and preset == "orchard"
+    models = REPO / ("meshes/sizes/models" if (REPO / "meshes/sizes/models").is_dir() and preset == "orchard"
                      else "meshes/models")
     p = d / f"{name}.toml"
     p.write_text(f"""

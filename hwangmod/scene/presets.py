@@ -63,6 +63,7 @@ def load_preset(path) -> dict:
         raise SpecError("no fruit classes", path, "fruit.classes")
     p["scene"]["file"] = str(path)
     lights.resolve(p["lights"], path)
+    fruit.check(p["fruit"], path)
     img = p["background"]["image_dir"]
     if img:
         d = (path.parent / img).resolve()
