@@ -90,10 +90,40 @@ def sky_sun_direction(tex) -> np.ndarray:
     return sun_direction(np.degrees(tex.sun_elevation), 90.0 - np.degrees(tex.sun_rotation))
 
 
-def load_hdri(bpy, path):
-    """The environment map as a Blender image; HwangmodError naming the file when Blender cannot read it."""
+_DECODED: set[str] = set()  # maps fully decoded once in this process
+
+
+def decode_check(path) -> None:
+    """Decode the whole map once (OpenEXR / OpenCV) before Blender sees it: Blender 5.0.1 crashes
+    (SIGSEGV) on a truncated EXR whose header reads; FormatError naming the file instead."""
     from hwangmod.errors import FormatError
 
+    path = str(path)
+    if path in _DECODED:
+        return
+    ok = False
+    try:
+        if path.lower().endswith(".exr"):
+            import OpenEXR
+
+            with OpenEXR.File(path) as f:
+                ok = len(f.channels()) > 0
+        else:
+            import cv2
+
+            ok = cv2.imread(path, cv2.IMREAD_UNCHANGED) is not None
+    except Exception:
+        ok = False
+    if not ok:
+        raise FormatError("environment map cannot be decoded (truncated or corrupt)", Path(path))
+    _DECODED.add(path)
+
+
+def load_hdri(bpy, path):
+    """The environment map as a Blender image; HwangmodError naming the file when it cannot be decoded."""
+    from hwangmod.errors import FormatError
+
+    decode_check(path)
     try:
         img = bpy.data.images.load(str(path), check_existing=True)
         ok = img.size[0] > 0 and img.size[1] > 0

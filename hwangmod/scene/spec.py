@@ -76,10 +76,28 @@ class PointLight(TypedDict):
     color: list[float]  # RGB 0..1
 
 
+class Sky(TypedDict, total=False):
+    """``lights.sky``: the world of one scene (absent = the uniform sky, exposure 0). Times are local solar
+    time in hours; compass azimuths from north, clockwise seen from above; world azimuths from +X to +Y."""
+
+    model: str  # "uniform" | "physical" | "overcast" | "hdri"
+    exposure_ev: float  # film exposure in stops: the linear image scales by 2**exposure_ev
+    time_of_day_h: float  # physical/overcast: the sun's time; sun.elevation_deg/azimuth_deg follow from it
+    day_of_year: int  # physical/overcast, 1..366
+    latitude_deg: float  # physical/overcast
+    north_azimuth_deg: float  # physical/overcast: world azimuth of north (the orchard's orientation)
+    sun_compass_azimuth_deg: float  # physical/overcast: the sun's compass azimuth
+    aerosol_density: float  # physical: Blender sky texture haze
+    sun_angle_deg: float  # overcast: the sun lamp's angular diameter (else 0.53)
+    hdri: str  # hdri: the environment map's absolute path
+    rotation_deg: float  # hdri: the map's rotation about world +Z (world azimuth = map azimuth - rotation)
+
+
 class Lights(TypedDict):
-    sun: Sun
-    sky_strength: float  # world background strength
+    sun: Sun  # physical: strength scaled by air mass, temperature lowered below 30 deg; hdri: strength 0, no lamp
+    sky_strength: float  # world background strength (physical: of the normalised sky texture; hdri: of the map)
     points: list[PointLight]
+    sky: NotRequired[Sky]  # only when the preset's [lights] asks for more than the uniform sky at exposure 0
 
 
 class Background(TypedDict):
