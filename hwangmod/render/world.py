@@ -22,6 +22,10 @@ OVERCAST_NORM = 9.0 / 7.0  # zenith radiance of a CIE overcast sky with the hori
 # this scale makes sky_strength mean the same irradiance for both skies with the sun at 45 deg.
 PHYSICAL_SKY_SCALE = 0.137
 SUN_ANGLE_DEG = 0.53  # the sun's angular diameter on a clear day
+# World importance-map resolution per sky model. Cycles' automatic choice rebuilds a large map (and the sky
+# texture's table) at every render: +2.0 s per image with 1 thread for the physical sky, whatever the image
+# size (bench/sky_pictures.py); these smooth skies need little (no sun disc), a map's sun a finer one.
+MAP_RESOLUTION = {"physical": 256, "overcast": 128, "hdri": 512}
 
 
 def sky_of(lights) -> dict:
@@ -72,6 +76,9 @@ def world(bpy, lights, bg):
         nt.links.new(env.outputs["Color"], back.inputs["Color"])
     else:
         raise ValueError(f"unknown sky model {model!r}")
+    if model in MAP_RESOLUTION:
+        w.cycles.sampling_method = "MANUAL"
+        w.cycles.sample_map_resolution = MAP_RESOLUTION[model]
     if "sky" in lights:
         bpy.context.scene.cycles.film_exposure = float(2.0 ** sky["exposure_ev"])
 
