@@ -256,8 +256,9 @@ def _render(renderer, spec, assets, combined=False):
     renderer.build(spec, assets)
     passes = renderer.render_view(spec["views"][0])
     if combined:
-        import OpenEXR
         from pathlib import Path
+
+        import OpenEXR
 
         with OpenEXR.File(str(Path(renderer._tmp.name) / "view.exr"), separate_channels=True) as f:
             ch = {}
@@ -397,3 +398,23 @@ def test_truncated_exr_is_a_format_error_not_a_crash(tmp_path):
     with pytest.raises(FormatError, match="cut.exr"):
         load_hdri(bpy, tmp_path / "cut.exr")  # Blender 5.0.1 itself would crash (SIGSEGV) on it
     assert tuple(load_hdri(bpy, tmp_path / "ok.exr").size) == (64, 32)
+
+
+@needs_bpy
+@pytest.mark.render
+def test_truncated_exr_at_render_time_is_one_line_exit_2(tmp_path, capsys):
+    """The header reads, so the preset loads; the renderer's full decode stops it before Blender would crash."""
+    (tmp_path / "maps").mkdir()
+    _exr(tmp_path / "maps" / "cut.exr", np.ones((32, 64, 3)), zip_=False)
+    data = (tmp_path / "maps" / "cut.exr").read_bytes()
+    (tmp_path / "maps" / "cut.exr").write_bytes(data[: len(data) // 3])
+    pre = _preset(tmp_path, 'sky = ["hdri"]\nhdri_dir = "maps"')
+    load_preset(pre)
+    job = tmp_path / "job.toml"
+    job.write_text(write_job(tmp_path, scenes=1, views=1, width=64, height=48, samples=1).read_text()
+                   .replace(str(REPO / "scenes" / "volume.toml"), str(pre)))
+    rc = main(["render", str(job)])
+    out = capsys.readouterr()
+    lines = [ln for ln in out.err.replace("\r", "\n").splitlines() if "error" in ln.lower()]
+    assert rc == 2 and len(lines) == 1 and "cut.exr" in lines[0] and "decoded" in lines[0], out.err
+    assert "EXR_ERR" not in out.err + out.out

@@ -109,21 +109,45 @@ def decode_check(path) -> None:
     if path in _DECODED:
         return
     ok = False
-    try:
-        if path.lower().endswith(".exr"):
-            import OpenEXR
+    with _Quiet():  # the decoders' C code prints its own complaints: the FormatError is the message
+        try:
+            if path.lower().endswith(".exr"):
+                import OpenEXR
 
-            with OpenEXR.File(path) as f:
-                ok = len(f.channels()) > 0
-        else:
-            import cv2
+                with OpenEXR.File(path) as f:
+                    ok = len(f.channels()) > 0
+            else:
+                import cv2
 
-            ok = cv2.imread(path, cv2.IMREAD_UNCHANGED) is not None
-    except Exception:
-        ok = False
+                ok = cv2.imread(path, cv2.IMREAD_UNCHANGED) is not None
+        except Exception:
+            ok = False
     if not ok:
         raise FormatError("environment map cannot be decoded (truncated or corrupt)", Path(path))
     _DECODED.add(path)
+
+
+class _Quiet:
+    """Silence the C-level stdout and stderr (file descriptors 1 and 2) for a while."""
+
+    def __enter__(self):
+        import os
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self.saved = [os.dup(1), os.dup(2)]
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 1)
+        os.dup2(null, 2)
+        os.close(null)
+
+    def __exit__(self, *exc):
+        import os
+
+        for fd, saved in zip((1, 2), self.saved):
+            os.dup2(saved, fd)
+            os.close(saved)
 
 
 def load_hdri(bpy, path):
