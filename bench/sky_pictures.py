@@ -41,8 +41,8 @@ def _setup(width, height, samples):
     from hwangmod.farm.job import load_job
     from hwangmod.scene.assets import load_assets
 
-    tmp = Path(tempfile.mkdtemp(prefix="hwangmod-sky-"))
-    job = load_job(write_job(tmp, scene="canopy", width=width, height=height, samples=samples))
+    with tempfile.TemporaryDirectory(prefix="hwangmod-sky-") as tmp:
+        job = load_job(write_job(tmp, scene="canopy", width=width, height=height, samples=samples))
     return job, load_assets(job.job["models"], job.job["occluders"], [1, 2])
 
 
@@ -123,6 +123,8 @@ def calibrate():
 
     from hwangmod.render import world
 
+    tmp = tempfile.TemporaryDirectory(prefix="hwangmod-sky-")
+
     def measure(lights):
         bpy.ops.wm.read_factory_settings(use_empty=True)
         sc = bpy.context.scene
@@ -144,7 +146,7 @@ def calibrate():
         sc.camera, co.location = co, (0, 0, 3)
         sc.view_settings.view_transform = "Standard"
         sc.render.image_settings.file_format = "OPEN_EXR"
-        path = Path(tempfile.mkdtemp(prefix="hwangmod-sky-")) / "calib.exr"
+        path = Path(tmp.name) / "calib.exr"
         sc.render.filepath = str(path)
         bpy.ops.render.render(write_still=True)
         img = bpy.data.images.load(str(path))

@@ -64,18 +64,19 @@ SCHEMA = {
     "day_of_year": F("range", [1, 365], _doy),
     "min_sun_elevation_deg": F(float, 5.0),  # physical/overcast: the time of day is redrawn below this
     "aerosol_density": F("range", [1.0, 1.0], non_negative),  # physical sky haze (Blender's aerosol density)
-    "hdri_dir": F(str, ""),
-    "hdri_strength": F("range", [0.6, 1.4], non_negative),
-    "exposure_ev": F("range", [0.0, 0.0]),
+    "hdri_dir": F(str, ""),  # folder of .hdr/.exr equirectangular maps, relative to the preset file
+    "hdri_strength": F("range", [0.6, 1.4], non_negative),  # hdri: the map's background strength
+    "exposure_ev": F("range", [0.0, 0.0]),  # every model: film exposure in stops
     "overcast_sun_strength": F("range", [0.2, 0.8], non_negative),
     "overcast_sun_angle_deg": F("range", [30.0, 60.0], non_negative),  # the sun's angular diameter
-    "overcast_sky_strength": F("range", [1.2, 2.4], non_negative),
+    "overcast_sky_strength": F("range", [1.2, 2.4], non_negative),  # replaces sky_strength when overcast
 }
 
 
 def resolve(lights: dict, preset_path) -> None:
-    """Resolve ``hdri_dir`` relative to the preset file (in place); check that every listed map's header
-    reads when the "hdri" sky can be chosen (SpecError naming the file otherwise)."""
+    """Resolve ``hdri_dir`` relative to the preset file (in place) and read every map's header (FormatError
+    naming the file when one does not read); "hdri" in ``sky`` without ``hdri_dir`` is a SpecError. The
+    renderer decodes the chosen map fully before Blender loads it."""
     path = Path(preset_path)
     if "hdri" not in lights["sky"] and not lights["hdri_dir"]:
         return
