@@ -3,6 +3,7 @@ HDRI maps (resolve, corrupt files), and tiny Cycles renders for exposure, sun/sk
 the HDRI's light direction."""
 
 import hashlib
+import json
 
 import numpy as np
 import pytest
@@ -18,7 +19,7 @@ from hwangmod.scene.assets import load_assets
 from hwangmod.scene.draws import stream_rng
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.sampler import sample_scene
-from hwangmod.scene.spec import save_spec
+from hwangmod.scene.spec import spec_to_plain
 
 CYCLES_MARKS = (needs_bpy, pytest.mark.render, pytest.mark.slow)
 
@@ -87,10 +88,11 @@ def test_relative_sun_irradiance():
 
 
 # ---------------------------------------------------------------- sampling
-# sha256 of save_spec(sample_scene(...)) before issue 14 (write_job's job, seed 7): the defaults keep them.
-BEFORE = {("canopy", 0): "acaf2907851dda9dde7cf3fe6c5ce32a5dd98eadd3887caf63cfa342eadbdbbf",
-          ("canopy", 1): "fd2883187d5b3a424753f3b91b07c18854c76467dca4ba5519f94a5b212827a9",
-          ("volume", 0): "f423a62315b875c30d5733b600351b13e784148971894c1980b67b746ee7e845"}
+# sha256 of the sorted JSON of sample_scene(...) before issue 14 (write_job's job, seed 7), fruit appearance
+# left out (the fruit-variety work changed the peel draws on purpose): the sky defaults keep the rest.
+BEFORE = {("canopy", 0): "25172f5a4c7da68a5b21a0917ab024757526cbb0ee2ac1a87690add7b97e85ea",
+          ("canopy", 1): "3a1a1612c5949cc7d97164b5fbab9989819c16ad1eada4b1c169d5d2b4cd8f78",
+          ("volume", 0): "424a9127c1a3fe5906422bd2e6fce1c27875a1ef76f479665c6325a80521303b"}
 
 
 @pytest.fixture(scope="module")
@@ -108,8 +110,10 @@ def test_defaults_leave_the_scenes_unchanged(jobs, tmp_path):
         job, assets = jobs[preset]
         s = sample_scene(job.preset, job.sampling(), assets, k)
         assert "sky" not in s["lights"] and set(s["lights"]) == {"sun", "sky_strength", "points"}
-        save_spec(tmp_path / "s.json", s)
-        assert hashlib.sha256((tmp_path / "s.json").read_bytes()).hexdigest() == digest, (preset, k)
+        plain = spec_to_plain(s)
+        for f in plain["fruits"]:
+            f.pop("appearance")
+        assert hashlib.sha256(json.dumps(plain, sort_keys=True).encode()).hexdigest() == digest, (preset, k)
 
 
 def _with(job, **keys):
