@@ -17,7 +17,7 @@ import numpy as np
 from hwangmod.errors import require
 from hwangmod.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
 from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
-from hwangmod.render import materials, world
+from hwangmod.render import materials, vegetation, world
 from hwangmod.render.exr import read_passes
 from hwangmod.scene.spec import SceneSpec, View
 
@@ -134,10 +134,11 @@ class BlenderRenderer:
             self._object(f"fruit_{i:03d}", me, _matrix(f["R"], f["t"]), fruit_index(i),
                          materials.peel(bpy, f"peel_{i}", f["appearance"]))
         leaf_mat, bark_mat = materials.leaf(bpy, "leaf"), materials.plain(bpy, "bark", 0.8)
+        veg: dict = {}  # generated occluders (orchard): one material per kind
         for j, o in enumerate(spec["occluders"]):
-            shape = assets.occluder(o["kind"], o["mesh"])
+            shape = assets.occluder_shape(o)
             me = self._mesh(f"{o['kind']}_{o['mesh']}", shape.mesh)
-            mat = leaf_mat if o["kind"] == "leaf" else bark_mat
+            mat = vegetation.for_kind(bpy, o["kind"], veg) or (leaf_mat if o["kind"] == "leaf" else bark_mat)
             self._object(f"{o['kind']}_{j:03d}", me, _matrix(o["R"], o["t"], o["scale"]), OCCLUDER_ID0 + j, mat)
         bg = spec["background"]
         world.world(bpy, spec["lights"], bg)

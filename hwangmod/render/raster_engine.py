@@ -15,6 +15,9 @@ from hwangmod.raster import rasterize
 from hwangmod.scene.spec import SceneSpec, View, posed_meshes
 
 SKY_RGB = np.array([150, 180, 210], np.uint8)
+KIND_RGB = {k: np.array(c, float) for k, c in {  # flat colour per occluder kind
+    "leaf": (40, 90, 30), "branch": (40, 90, 30), "tree_leaves": (40, 90, 30), "neighbour_leaves": (45, 85, 35),
+    "tree_wood": (100, 82, 62), "neighbour_wood": (100, 82, 62), "ground": (110, 92, 68)}.items()}
 
 
 class RasterEngine:
@@ -33,8 +36,8 @@ class RasterEngine:
             c = m.colors.mean(0) if m.colors is not None else (np.array([230, 120, 20]) if f["obj_id"] == 1 else
                                                               np.array([90, 150, 40]))
             out[fruit_index(i)] = np.asarray(c, float) * f.get("appearance", {}).get("value_scale", 1.0)
-        for j in range(n_occ):
-            out[OCCLUDER_ID0 + j] = np.array([40.0, 90.0, 30.0])
+        for j, o in enumerate(self.spec["occluders"][:n_occ]):
+            out[OCCLUDER_ID0 + j] = KIND_RGB.get(o["kind"], KIND_RGB["leaf"])
         return out
 
     def render_view(self, view: View) -> dict:

@@ -6,7 +6,9 @@ visibility check), annotator (amodal masks) and renderer.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +59,38 @@ class SceneAssets:
             if s.name == name:
                 return s
         raise KeyError(name)
+
+    def occluder_shape(self, o: dict) -> Shape:
+        """The shape of occluder dict ``o``: by name (leaf_*/branch_* meshes) or, when it carries a
+        ``generator``, the mesh that generator regenerates (cached; see :func:`generated_shape`)."""
+        g = o.get("generator")
+        return self.occluder(o["kind"], o["mesh"]) if g is None else generated_shape(g, o["mesh"])
+
+
+def generated_mesh(gen: dict) -> MeshData:
+    """The mesh of a generated occluder (mm, the occluder's own frame): a citrus tree part or the ground."""
+    from hwangmod.scene import ground, tree
+
+    if gen.get("kind") == "citrus_tree":
+        return tree.tree_parts(gen)[gen["part"]]
+    if gen.get("kind") == "ground":
+        return ground.ground_mesh(gen)
+    raise FormatError(f"unknown occluder generator kind {gen.get('kind')!r}")
+
+
+def generated_shape(gen: dict, name: str = "generated") -> Shape:
+    """A Shape of a generator (mesh, bounding radius; its ``hull_eq`` is the bounding box and its probes the
+    vertices), cached by the generator's JSON."""
+    return _generated_shape(json.dumps(gen, sort_keys=True), name)
+
+
+@lru_cache(maxsize=32)
+def _generated_shape(gen_json: str, name: str) -> Shape:
+    m = generated_mesh(json.loads(gen_json))
+    v = m.vertices
+    lo, hi = v.min(0), v.max(0)  # "hull": the bounding box (a superset; a tree's real hull is never needed)
+    box = np.vstack([np.c_[-np.eye(3), lo], np.c_[np.eye(3), -hi]])
+    return Shape(name, "", m, float(np.linalg.norm(v, axis=1).max()), box, v)
 
 
 def load_assets(models_dir, occluders_dir, obj_ids, models_eval_dir=None, spec_path=None) -> SceneAssets:

@@ -1,7 +1,9 @@
 """Scene presets (scenes/*.toml): what a scene looks like. All lengths in mm, angles in degrees.
 
 ``layout``: "volume" (fruit uniformly in a cube, uniform SO(3) rotations), "canopy" (clusters of
-fruit hanging stem-up from branches among leaves), "single" (one fruit).
+fruit hanging stem-up from branches among leaves), "single" (one fruit), "orchard" (a procedural citrus
+tree with fruit on its twigs, neighbour trees, ground and sky: the ``[tree]`` and ``[orchard]`` sections,
+see :mod:`hwangmod.scene.orchard`).
 """
 
 from __future__ import annotations
@@ -11,14 +13,14 @@ from pathlib import Path
 from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
-from hwangmod.scene import fruit, lights
+from hwangmod.scene import fruit, lights, orchard
 from hwangmod.scene.draws import count_check
 
 SCHEMA = {
     "scene": {
         "name": F(str, "scene"),
         "description": F(str, ""),
-        "layout": F("choice", "volume", choices=("volume", "canopy", "single")),
+        "layout": F("choice", "volume", choices=("volume", "canopy", "single", "orchard")),
     },
     "fruit": fruit.SCHEMA,
     "clusters": {
@@ -37,6 +39,8 @@ SCHEMA = {
         "count": F("range", [0, 2], count_check),
         "scale": F("range", [0.8, 1.3], positive),
     },
+    "tree": orchard.TREE_SCHEMA,
+    "orchard": orchard.ORCHARD_SCHEMA,
     "lights": lights.SCHEMA,
     "background": {
         "kinds": F("list", ["foliage", "soil", "sky"]),
@@ -61,6 +65,7 @@ def load_preset(path) -> dict:
         raise SpecError("a scene needs at least one fruit", path, "fruit.count")
     if len(p["fruit"]["classes"]) == 0:
         raise SpecError("no fruit classes", path, "fruit.classes")
+    orchard.check_preset(p, path)
     p["scene"]["file"] = str(path)
     lights.resolve(p["lights"], path)
     img = p["background"]["image_dir"]

@@ -68,6 +68,10 @@ class _Placed:
 
 def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scene_index: int) -> SceneSpec:
     """Sample scene ``scene_index`` of a job (see :class:`SamplingInputs`) with a scene preset."""
+    if preset["scene"]["layout"] == "orchard":
+        from hwangmod.scene.orchard import sample_orchard
+
+        return sample_orchard(preset, inputs, assets, scene_index)
     rng = scene_rng(inputs.seed, scene_index)
     seq = inputs.sequence
     placed = _Placed()
@@ -287,7 +291,7 @@ def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = LENS_CLEARAN
         if np.linalg.norm(f["t"] - eye) < assets.models[f["obj_id"]].radius + min_mm:
             return False
     for o in occluders:
-        m = assets.occluder(o["kind"], o["mesh"])
+        m = assets.occluder_shape(o)
         if np.linalg.norm(o["t"] - eye) < m.radius * o["scale"] + LENS_SPHERE_SLACK_MM:
             pts = transform(o["R"], o["t"], m.mesh.vertices * o["scale"])
             if np.linalg.norm(pts - eye, axis=1).min() < min_mm:

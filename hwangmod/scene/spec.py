@@ -52,14 +52,42 @@ class Fruit(TypedDict):
     appearance: Appearance
 
 
-class Occluder(TypedDict):
-    """A leaf or branch (no ground truth; it hides fruit). ``mesh`` is the occluder mesh's name (file stem)."""
+class TreeGenerator(TypedDict):
+    """A procedural citrus tree part (:mod:`hwangmod.scene.tree`), tree-local mm, Z up, trunk base at 0."""
 
-    kind: Literal["leaf", "branch"]
+    kind: Literal["citrus_tree"]
+    part: Literal["wood", "leaves"]
+    version: int  # tree.TREE_VERSION
+    seed: int
+    params: dict  # height_mm, trunk_height_mm, trunk_radius_mm, scaffolds, crown_ratio, leaf_* ... (scalars)
+    lod: float  # 1 = full detail; < 1: that fraction of leaves, no twig tubes (neighbour trees)
+    peduncles: list[list[float]]  # fruit stems added to the wood: [x0, y0, z0, x1, y1, z1, radius_mm]
+    drop_leaves: list[int]  # indices of leaves left out (they would touch a fruit)
+
+
+class GroundGenerator(TypedDict):
+    """The procedural ground (:mod:`hwangmod.scene.ground`)."""
+
+    kind: Literal["ground"]
+    seed: int
+    extent_mm: list[float]  # [x0, x1, y0, y1] of the grid, occluder frame
+    cell_mm: float
+    relief_mm: float
+
+
+class Occluder(TypedDict):
+    """An object without ground truth that hides fruit. ``kind`` leaf | branch: a mesh file of the job's
+    occluders folder, ``mesh`` its name (file stem). Generated kinds carry a ``generator`` from which
+    ``SceneAssets.occluder_shape`` regenerates the mesh (``mesh`` is then just a unique label):
+    ``tree_wood`` / ``tree_leaves`` (one entry each per tree: wood incl. peduncles, all leaves merged;
+    ``neighbour_wood`` / ``neighbour_leaves`` for the cheaper trees around it) and ``ground``."""
+
+    kind: Literal["leaf", "branch", "tree_wood", "tree_leaves", "neighbour_wood", "neighbour_leaves", "ground"]
     mesh: str
     R: np.ndarray  # (3, 3) model -> world rotation
     t: np.ndarray  # (3,) mm
     scale: float  # uniform scale applied to the mesh before R, t
+    generator: NotRequired[TreeGenerator | GroundGenerator]
 
 
 class Sun(TypedDict):
@@ -150,14 +178,14 @@ class SamplingInputs:
 def posed_meshes(fruits, occluders, assets, R_w2c, t_w2c):
     """The scene's meshes in one camera's frame (mm): ([(verts (N, 3), faces (F, 3))], [index-pass id]).
 
-    ``assets`` provides ``models[obj_id].mesh`` and ``occluder(kind, name).mesh`` (a SceneAssets)."""
+    ``assets`` provides ``models[obj_id].mesh`` and ``occluder_shape(o).mesh`` (a SceneAssets)."""
     meshes, ids = [], []
     for i, f in enumerate(fruits):
         m = assets.models[f["obj_id"]].mesh
         meshes.append((transform(*model_to_camera(R_w2c, t_w2c, f["R"], f["t"]), m.vertices), m.faces))
         ids.append(fruit_index(i))
     for j, o in enumerate(occluders):
-        m = assets.occluder(o["kind"], o["mesh"]).mesh
+        m = assets.occluder_shape(o).mesh
         meshes.append((transform(*model_to_camera(R_w2c, t_w2c, o["R"], o["t"]), m.vertices * o["scale"]), m.faces))
         ids.append(OCCLUDER_ID0 + j)
     return meshes, ids
