@@ -160,7 +160,7 @@ def _grow(chain_ids, level, segs, chain, rng, c, radii, twig_seeds=None):
             r0 = rb * CHILD_RADIUS_RATIO
             reach = _to_surface(p1, d, c, radii)
             length = max(80.0, reach * rng.uniform(*LEVEL_REACH[level]))
-            ids = chain(p1, d, length, r0, max(r0 * 0.5, TWIG_RADIUS_MM[1]), level + 1, si, LEVEL_SEGMENTS[level])
+            ids = chain(p1, d, length, r0, max(r0 * 0.5, min(r0, TWIG_RADIUS_MM[1])), level + 1, si, LEVEL_SEGMENTS[level])
             _grow(ids, level + 1, segs, chain, rng, c, radii, twig_seeds)
 
 
