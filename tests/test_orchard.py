@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
+from test_render import cycles
 
 from conftest import REPO, write_job
 from hwangmod.bop import jsonio, layout
@@ -18,7 +19,6 @@ from hwangmod.scene.assets import load_assets
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.sampler import sample_scene
 from hwangmod.scene.spec import load_spec, posed_meshes, save_spec
-from test_render import cycles
 
 PARAMS = {"height_mm": 2200.0, "trunk_height_mm": 420.0, "trunk_radius_mm": 45.0, "scaffolds": 4, "crown_ratio": 1.0,
           "leaf_nodes_per_twig_segment": 0.7, "leaf_length_mm": [60.0, 110.0], "leaf_width_ratio": [0.4, 0.5],
@@ -118,9 +118,9 @@ def test_no_interpenetration(orchard):
             assert fm.is_watertight
             # the peduncle ends on the fruit's top and starts on a twig tip
             assert np.linalg.norm(peds[gi, 3:6] - (f["R"] @ [0, 0, shape.mesh.vertices[:, 2].max()] + f["t"])) < 3.0
-            near = lambda v: np.flatnonzero(np.linalg.norm(v - f["t"], axis=1) < shape.radius + 60)  # noqa: E731
             for m, name in ((wm, "wood"), (lm, "leaves")):
-                fc = np.unique(np.concatenate([np.flatnonzero(np.isin(m.faces, near(m.vertices)).any(1)), [0]]))
+                near = np.flatnonzero(np.linalg.norm(m.vertices - f["t"], axis=1) < shape.radius + 60)
+                fc = np.unique(np.concatenate([np.flatnonzero(np.isin(m.faces, near).any(1)), [0]]))
                 pts = _surface_points(m, fc)
                 if name == "wood":  # the fruit's own peduncle touches it by design
                     a, b = peds[gi, :3], peds[gi, 3:6]

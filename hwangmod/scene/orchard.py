@@ -24,13 +24,14 @@ import numpy as np
 from hwangmod.bop.layout import model_name
 from hwangmod.config import Field as F
 from hwangmod.errors import HwangmodError
-from hwangmod.geometry import look_at, rot_about
+from hwangmod.geometry import look_at, project_cam, rot_about
+from hwangmod.raster import rasterize
 from hwangmod.scene import tree
 from hwangmod.scene.assets import inside_hull, shapes_collide
 from hwangmod.scene.draws import count, count_check, pick, scene_rng, stream_rng, uniform
 from hwangmod.scene.fruit import FruitKinds
 from hwangmod.scene.lights import sample_lights
-from hwangmod.scene.spec import SPEC_VERSION, SamplingInputs, SceneSpec
+from hwangmod.scene.spec import SPEC_VERSION, SamplingInputs, SceneSpec, posed_meshes
 
 FRUIT_TRIES = 25  # twig tips / poses tried per fruit before it is left out
 NEAR_TIPS = 8  # a cluster's fruit hang from the tips nearest its first fruit's tip
@@ -323,7 +324,7 @@ def leaves_touching_fruit(gen: dict, fruits, assets, margin: float = LEAF_FRUIT_
 def orchard_views(rng, preset, inputs, assets, fruits, occluders, gen, scene_index) -> list[dict]:
     """Cameras in the alley (-Y side), ``camera.distance_mm`` from a target fruit, looking at it; each
     view must see a fruit (``camera.min_visible_px``) and have nothing at the lens, else it is redrawn."""
-    from hwangmod.scene.sampler import VISIBILITY_DOWNSCALE, _clear_of_lens, _small_camera, _visible_fruit_px
+    from hwangmod.scene.sampler import VISIBILITY_DOWNSCALE, _clear_of_lens, _small_camera
 
     cam, orc = preset["camera"], preset["orchard"]
     sk = tree.skeleton(gen["seed"], gen["params"])
@@ -334,7 +335,7 @@ def orchard_views(rng, preset, inputs, assets, fruits, occluders, gen, scene_ind
             v = _orchard_view(rng, cam, orc, fruits, sk, gen["params"]["height_mm"])
             if v is None:
                 continue
-            if _visible_fruit_px(v, fruits, occluders, assets, K_small, w_small, h_small) * VISIBILITY_DOWNSCALE**2 >= max(
+            if visible_fruit_px(v, fruits, occluders, assets, K_small, w_small, h_small) * VISIBILITY_DOWNSCALE**2 >= max(
                     cam["min_visible_px"], 1) and _clear_of_lens(v, fruits, occluders, assets):
                 views.append(v)
                 break
@@ -342,6 +343,29 @@ def orchard_views(rng, preset, inputs, assets, fruits, occluders, gen, scene_ind
             raise HwangmodError(f"scene {scene_index}: no camera view with a visible fruit in "
                                 f"{cam['max_tries']} tries (check [camera] and [orchard])")
     return views
+
+
+def visible_fruit_px(view, fruits, occluders, assets, K, w, h) -> int:
+    """The most pixels any one fruit shows in the view (like the sampler's check), rasterising only the
+    occluder triangles that can hide a fruit: in front of the farthest fruit point and inside the image
+    (both culls are exact for the fruit pixels)."""
+    meshes, ids = posed_meshes(fruits, occluders, assets, view["R_w2c"], view["t_w2c"])
+    n = len(fruits)
+    z_far = max(m[0][:, 2].max() for m in meshes[:n])
+    culled = meshes[:n]
+    for v, f in meshes[n:]:
+        z = v[:, 2]
+        front = z > 1e-6  # the rasteriser skips any triangle with a vertex at or behind the lens
+        uv = np.zeros((len(v), 2))
+        uv[front] = project_cam(K, v[front])[0]
+        code = ((uv[:, 0] < 0) * 1 | (uv[:, 0] > w - 1) * 2 | (uv[:, 1] < 0) * 4 | (uv[:, 1] > h - 1) * 8
+                | (z >= z_far) * 16).astype(np.int8)
+        out = (code[f[:, 0]] & code[f[:, 1]] & code[f[:, 2]]) != 0  # all three beyond one image edge / too far
+        keep = ~out & front[f[:, 0]] & front[f[:, 1]] & front[f[:, 2]]
+        culled.append((v, f[keep]))
+    _, idx = rasterize(K, w, h, culled, ids)
+    counts = np.bincount(idx.ravel(), minlength=n + 1)[1 : n + 1]
+    return int(counts.max()) if counts.size else 0
 
 
 def _orchard_view(rng, cam, orc, fruits, sk, height):
