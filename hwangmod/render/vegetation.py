@@ -25,7 +25,7 @@ def bark(bpy, name="bark"):
     col = _vcol(nt)
     noise = nt.nodes.new("ShaderNodeTexNoise")
     noise.inputs["Scale"].default_value = 180.0
-    noise.inputs["Detail"].default_value = 6.0
+    noise.inputs["Detail"].default_value = 2.0
     mix = nt.nodes.new("ShaderNodeMix")
     mix.data_type = "RGBA"
     mix.blend_type = "MULTIPLY"
@@ -36,7 +36,7 @@ def bark(bpy, name="bark"):
     bump.inputs["Strength"].default_value = 0.4
     bump.inputs["Distance"].default_value = 0.001
     nt.links.new(col.outputs["Color"], mix.inputs["A"])
-    nt.links.new(noise.outputs["Color"], mix.inputs["B"])
+    nt.links.new(noise.outputs["Fac"], mix.inputs["B"])
     nt.links.new(mix.outputs["Result"], bsdf.inputs["Base Color"])
     nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
     nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
@@ -81,14 +81,14 @@ def leaf(bpy, name="citrus_leaf"):
 
 
 def ground(bpy, name="ground"):
-    """Ground: vertex colours (soil, grass, litter patches) broken up by two noise scales, matte, bumpy."""
+    """Ground: vertex colours (soil, grass, litter patches) broken up by one cheap noise, matte, bumpy.
+    (Noise of few octaves only: the ground fills much of an orchard image, and a detailed procedural
+    ground shader doubled the render time per image in the measurements of bench/orchard.py.)"""
     mat, nt, out = nodes(bpy, name)
     col = _vcol(nt)
     noise = nt.nodes.new("ShaderNodeTexNoise")
-    noise.inputs["Scale"].default_value = 12.0
-    noise.inputs["Detail"].default_value = 8.0
-    fine = nt.nodes.new("ShaderNodeTexVoronoi")
-    fine.inputs["Scale"].default_value = 60.0
+    noise.inputs["Scale"].default_value = 25.0
+    noise.inputs["Detail"].default_value = 1.0
     mix = nt.nodes.new("ShaderNodeMix")
     mix.data_type = "RGBA"
     mix.blend_type = "OVERLAY"
@@ -96,12 +96,12 @@ def ground(bpy, name="ground"):
     bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
     bsdf.inputs["Roughness"].default_value = 0.95
     bump = nt.nodes.new("ShaderNodeBump")
-    bump.inputs["Strength"].default_value = 0.6
+    bump.inputs["Strength"].default_value = 0.5
     bump.inputs["Distance"].default_value = 0.01
     nt.links.new(col.outputs["Color"], mix.inputs["A"])
-    nt.links.new(noise.outputs["Color"], mix.inputs["B"])
+    nt.links.new(noise.outputs["Fac"], mix.inputs["B"])  # grey modulation: keeps the vertex colours' hue
     nt.links.new(mix.outputs["Result"], bsdf.inputs["Base Color"])
-    nt.links.new(fine.outputs["Distance"], bump.inputs["Height"])
+    nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
     nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat

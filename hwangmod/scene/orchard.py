@@ -68,7 +68,7 @@ TREE_SCHEMA = {
     "trunk_radius_mm": F("range", [35.0, 60.0], _between(10.0, 200.0)),
     "scaffolds": F("range", [3, 5], _whole_between(2, 8)),
     "crown_ratio": F("range", [0.95, 1.15], _between(0.5, 2.0)),
-    "leaf_density": F(float, 0.7, _between(0.05, 3.0)),
+    "leaf_density": F(float, 1.0, _between(0.05, 3.0)),
     "leaf_length_mm": F("range", [60.0, 110.0], _between(20.0, 250.0)),
     "leaf_width_ratio": F("range", [0.4, 0.5], _between(0.1, 1.0)),
     "petiole_mm": F("range", [10.0, 15.0], _between(2.0, 40.0)),
