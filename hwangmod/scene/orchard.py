@@ -132,6 +132,9 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
     """Sample orchard scene ``scene_index`` (see the module docstring)."""
     from hwangmod.scene.sampler import sample_background
 
+    if inputs.sequence:
+        raise HwangmodError("the orchard layout does not support [sequence] trajectories yet "
+                            "(disable [sequence] or use the canopy/volume presets)")
     rng = scene_rng(inputs.seed, scene_index)
     trng = stream_rng(inputs.seed, scene_index, "tree")
     orc = preset["orchard"]
