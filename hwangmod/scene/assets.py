@@ -84,7 +84,7 @@ def generated_shape(gen: dict, name: str = "generated") -> Shape:
     return _generated_shape(json.dumps(gen, sort_keys=True), name)
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=24)  # a scene has 11 generated occluders; a cycle through them must hit
 def _generated_shape(gen_json: str, name: str) -> Shape:
     m = generated_mesh(json.loads(gen_json))
     v = m.vertices

@@ -95,7 +95,7 @@ def skeleton(seed: int, params: dict) -> Skeleton:
     return _skeleton(int(seed), json.dumps(params, sort_keys=True))
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=12)
 def _skeleton(seed: int, params_json: str) -> Skeleton:
     p = json.loads(params_json)
     rng = np.random.default_rng(seed)
@@ -242,7 +242,7 @@ def leaves(seed: int, params: dict, lod: float = 1.0) -> Leaves:
     return _leaves(int(seed), json.dumps(params, sort_keys=True), float(lod))
 
 
-@lru_cache(maxsize=32)
+@lru_cache(maxsize=12)
 def _leaves(seed: int, params_json: str, lod: float) -> Leaves:
     p = json.loads(params_json)
     sk = _skeleton(seed, params_json)
@@ -326,7 +326,7 @@ def tree_parts(gen: dict) -> dict[str, MeshData]:
     return _tree_parts(json.dumps({k: v for k, v in gen.items() if k != "part"}, sort_keys=True))
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=12)
 def _tree_parts(gen_json: str) -> dict[str, MeshData]:
     gen = json.loads(gen_json)
     lod = float(gen.get("lod", 1.0))
