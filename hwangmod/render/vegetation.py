@@ -20,7 +20,7 @@ def _vcol(nt):
 
 
 def bark(bpy, name="bark"):
-    """Bark: vertex colour darkened by fine stretched noise, rough, with a noise bump."""
+    """Bark: vertex colour darkened by fine noise, diffuse (matte), with a noise bump."""
     mat, nt, out = nodes(bpy, name)
     col = _vcol(nt)
     noise = nt.nodes.new("ShaderNodeTexNoise")
@@ -30,14 +30,13 @@ def bark(bpy, name="bark"):
     mix.data_type = "RGBA"
     mix.blend_type = "MULTIPLY"
     mix.inputs["Factor"].default_value = 0.5
-    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.inputs["Roughness"].default_value = 0.85
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")  # matte; much cheaper than a principled BSDF
     bump = nt.nodes.new("ShaderNodeBump")
     bump.inputs["Strength"].default_value = 0.4
     bump.inputs["Distance"].default_value = 0.001
     nt.links.new(col.outputs["Color"], mix.inputs["A"])
     nt.links.new(noise.outputs["Fac"], mix.inputs["B"])
-    nt.links.new(mix.outputs["Result"], bsdf.inputs["Base Color"])
+    nt.links.new(mix.outputs["Result"], bsdf.inputs["Color"])
     nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
     nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
@@ -81,9 +80,9 @@ def leaf(bpy, name="citrus_leaf"):
 
 
 def ground(bpy, name="ground"):
-    """Ground: vertex colours (soil, grass, litter patches) broken up by one cheap noise, matte, bumpy.
-    (Noise of few octaves only: the ground fills much of an orchard image, and a detailed procedural
-    ground shader doubled the render time per image in the measurements of bench/orchard.py.)"""
+    """Ground: vertex colours (soil, grass, litter patches) broken up by one cheap noise, diffuse, no bump.
+    (The ground fills much of an orchard image: a principled BSDF with a detailed noise bump doubled the
+    render time per image, see docs/benchmarks.md.)"""
     mat, nt, out = nodes(bpy, name)
     col = _vcol(nt)
     noise = nt.nodes.new("ShaderNodeTexNoise")
@@ -93,16 +92,10 @@ def ground(bpy, name="ground"):
     mix.data_type = "RGBA"
     mix.blend_type = "OVERLAY"
     mix.inputs["Factor"].default_value = 0.6
-    bsdf = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    bsdf.inputs["Roughness"].default_value = 0.95
-    bump = nt.nodes.new("ShaderNodeBump")
-    bump.inputs["Strength"].default_value = 0.5
-    bump.inputs["Distance"].default_value = 0.01
+    bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
     nt.links.new(col.outputs["Color"], mix.inputs["A"])
     nt.links.new(noise.outputs["Fac"], mix.inputs["B"])  # grey modulation: keeps the vertex colours' hue
-    nt.links.new(mix.outputs["Result"], bsdf.inputs["Base Color"])
-    nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
-    nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    nt.links.new(mix.outputs["Result"], bsdf.inputs["Color"])
     nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat
 
