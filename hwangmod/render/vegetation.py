@@ -44,15 +44,15 @@ def bark(bpy, name="bark"):
 
 
 def leaf(bpy, name="citrus_leaf"):
-    """Two-sided citrus leaf: a dark glossy front (low roughness, the vertex colour), a paler matte back
-    (Geometry > Backfacing picks it), both mixed with diffuse translucency (sunlit leaves glow from behind)."""
+    """Two-sided citrus leaf: a dark glossy front (principled, low roughness, the vertex colour), a paler
+    matte back (diffuse; Geometry > Backfacing picks it), both mixed with diffuse translucency (sunlit leaves
+    glow from behind)."""
     mat, nt, out = nodes(bpy, name)
     col = _vcol(nt)
     geo = nt.nodes.new("ShaderNodeNewGeometry")
     front = nt.nodes.new("ShaderNodeBsdfPrincipled")
     front.inputs["Roughness"].default_value = 0.28
-    back = nt.nodes.new("ShaderNodeBsdfPrincipled")
-    back.inputs["Roughness"].default_value = 0.65
+    back = nt.nodes.new("ShaderNodeBsdfDiffuse")  # the matte underside: diffuse is enough, and cheaper
     pale = nt.nodes.new("ShaderNodeHueSaturation")
     pale.inputs["Value"].default_value = LEAF_BACK_LIGHTEN
     pale.inputs["Saturation"].default_value = 0.8
@@ -67,7 +67,7 @@ def leaf(bpy, name="citrus_leaf"):
     mix.inputs["Fac"].default_value = LEAF_TRANSLUCENCY
     nt.links.new(col.outputs["Color"], front.inputs["Base Color"])
     nt.links.new(col.outputs["Color"], pale.inputs["Color"])
-    nt.links.new(pale.outputs["Color"], back.inputs["Base Color"])
+    nt.links.new(pale.outputs["Color"], back.inputs["Color"])
     nt.links.new(col.outputs["Color"], glow.inputs["Color"])
     nt.links.new(glow.outputs["Color"], tr.inputs["Color"])
     nt.links.new(geo.outputs["Backfacing"], sides.inputs["Fac"])
