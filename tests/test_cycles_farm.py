@@ -80,10 +80,10 @@ def test_png_split_inline_and_one_thread_subprocess_identical(tmp_path):
 
 
 def _combined(renderer) -> np.ndarray:
-    """The float32 Combined pass of the renderer's last view, straight from its EXR."""
+    """The float32 Combined pass of the renderer's last view, straight from its RGB render's EXR."""
     import OpenEXR
 
-    with OpenEXR.File(str(Path(renderer._tmp.name) / "view.exr"), separate_channels=True) as f:
+    with OpenEXR.File(str(Path(renderer._tmp.name) / "rgb.exr"), separate_channels=True) as f:
         chans = {n: c.pixels for part in f.parts for n, c in part.channels.items()}
     return np.stack([chans[f"ViewLayer.Combined.{c}"] for c in "RGBA"], -1)
 

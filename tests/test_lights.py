@@ -259,16 +259,8 @@ def _spec(sky=None, sun_el=40.0, sun_az=30.0, sun_strength=3.0, sky_strength=0.3
 def _render(renderer, spec, assets, combined=False):
     renderer.build(spec, assets)
     passes = renderer.render_view(spec["views"][0])
-    if combined:
-        from pathlib import Path
-
-        import OpenEXR
-
-        with OpenEXR.File(str(Path(renderer._tmp.name) / "view.exr"), separate_channels=True) as f:
-            ch = {}
-            for part in f.parts:
-                ch.update(part.channels)
-        passes["combined"] = np.stack([ch[f"ViewLayer.Combined.{c}"].pixels for c in "RGB"], -1).astype(float)
+    if combined:  # the float Combined pass of the RGB render, as the EXR holds it
+        passes["combined"] = passes["rgb_linear"].astype(float)
     return passes
 
 
