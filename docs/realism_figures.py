@@ -4,7 +4,7 @@
 
 Writes, under docs/images/realism/: ``aa_before.png`` / ``aa_after.png`` (one canopy view rendered with
 the old 0.01 px filter and the new Blackman-Harris 1.5 px, a 3x nearest-neighbour crop so the pixels show),
-``orchard_contact.png`` (12 views of the preset, 4 x 3, 320x240 each), ``orchard_overlay.png`` (one
+``orchard_contact.png`` (12 views of the preset with the default job's camera effects, 4 x 3, 320x240 each), ``orchard_overlay.png`` (one
 view with its visible masks outlined and its amodal masks dashed in), and docs/images/orchard_example.png
 (the README's picture: RGB beside the mask overlay). Every picture comes from a job rendered here from
 a fixed seed, so reruns give the same pictures. The other features' before/after pairs are made by their
@@ -48,6 +48,28 @@ denoiser = "oidn"
 {extra}
 """)
     return p
+
+
+EFFECTS = """
+[effects]
+noise = true
+exposure = true
+white_balance = true
+vignetting = true
+depth_of_field = true
+"""  # the camera effects of jobs/hwangmod-virtual.toml (its JPEG range aside: the contact sheet is PNG)
+
+
+def _harvest_range_views(root: Path) -> int:
+    """How many images have a ground-truth fruit centre closer than the harvest range to the camera."""
+    from hwangmod.bop import jsonio, layout
+    from hwangmod.classes import HARVEST_RANGE_MM
+
+    dl, n = layout.DatasetLayout(root), 0
+    for sid in dl.scene_ids("train_pbr"):
+        gt = jsonio.load_scene_gt(dl.scene("train_pbr", sid).scene_gt)
+        n += sum(any(np.linalg.norm(g["cam_t_m2c"]) < HARVEST_RANGE_MM for g in gts) for gts in gt.values())
+    return n
 
 
 def _views(root: Path):
@@ -103,9 +125,11 @@ def antialiasing(d: Path, spp: int):
 def orchard(d: Path, preset: str, spp: int):
     from hwangmod.farm.runner import render_job
 
-    job = _job(d, "contact", preset, 6, 2, 320, 240, spp)
+    job = _job(d, "contact", preset, 6, 2, 320, 240, spp, EFFECTS)
     render_job(job, progress=False)
     views = list(_views(d / "contact"))[:12]
+    near = _harvest_range_views(d / "contact")
+    print(f"{near} of {len(views)} views have a fruit within the harvest range (< 300 mm)")
     tiles = [v[0] for v in views]
     rows = [np.hstack(tiles[i:i + 4]) for i in range(0, 12, 4)]
     _save(OUT / "orchard_contact.png", np.vstack(rows))

@@ -19,23 +19,30 @@ def _vcol(nt):
     return attr
 
 
+def _noisy_colour(nt, scale: float, detail: float, blend: str, factor: float):
+    """The vertex colour blended (``blend``: MULTIPLY, OVERLAY, ...) with a grey noise of ``scale`` per metre:
+    -> (noise node, mix node whose Result is the colour)."""
+    col = _vcol(nt)
+    noise = nt.nodes.new("ShaderNodeTexNoise")
+    noise.inputs["Scale"].default_value = scale
+    noise.inputs["Detail"].default_value = detail
+    mix = nt.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.blend_type = blend
+    mix.inputs["Factor"].default_value = factor
+    nt.links.new(col.outputs["Color"], mix.inputs["A"])
+    nt.links.new(noise.outputs["Fac"], mix.inputs["B"])
+    return noise, mix
+
+
 def bark(bpy, name="bark"):
     """Bark: vertex colour darkened by fine noise, diffuse (matte), with a noise bump."""
     mat, nt, out = nodes(bpy, name)
-    col = _vcol(nt)
-    noise = nt.nodes.new("ShaderNodeTexNoise")
-    noise.inputs["Scale"].default_value = 180.0
-    noise.inputs["Detail"].default_value = 2.0
-    mix = nt.nodes.new("ShaderNodeMix")
-    mix.data_type = "RGBA"
-    mix.blend_type = "MULTIPLY"
-    mix.inputs["Factor"].default_value = 0.5
+    noise, mix = _noisy_colour(nt, 180.0, 2.0, "MULTIPLY", 0.5)
     bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")  # matte; much cheaper than a principled BSDF
     bump = nt.nodes.new("ShaderNodeBump")
     bump.inputs["Strength"].default_value = 0.4
     bump.inputs["Distance"].default_value = 0.001
-    nt.links.new(col.outputs["Color"], mix.inputs["A"])
-    nt.links.new(noise.outputs["Fac"], mix.inputs["B"])
     nt.links.new(mix.outputs["Result"], bsdf.inputs["Color"])
     nt.links.new(noise.outputs["Fac"], bump.inputs["Height"])
     nt.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
@@ -84,17 +91,8 @@ def ground(bpy, name="ground"):
     (The ground fills much of an orchard image: a principled BSDF with a detailed noise bump doubled the
     render time per image, see docs/benchmarks.md.)"""
     mat, nt, out = nodes(bpy, name)
-    col = _vcol(nt)
-    noise = nt.nodes.new("ShaderNodeTexNoise")
-    noise.inputs["Scale"].default_value = 25.0
-    noise.inputs["Detail"].default_value = 1.0
-    mix = nt.nodes.new("ShaderNodeMix")
-    mix.data_type = "RGBA"
-    mix.blend_type = "OVERLAY"
-    mix.inputs["Factor"].default_value = 0.6
+    _, mix = _noisy_colour(nt, 25.0, 1.0, "OVERLAY", 0.6)  # grey modulation: keeps the vertex colours' hue
     bsdf = nt.nodes.new("ShaderNodeBsdfDiffuse")
-    nt.links.new(col.outputs["Color"], mix.inputs["A"])
-    nt.links.new(noise.outputs["Fac"], mix.inputs["B"])  # grey modulation: keeps the vertex colours' hue
     nt.links.new(mix.outputs["Result"], bsdf.inputs["Color"])
     nt.links.new(bsdf.outputs["BSDF"], out.inputs["Surface"])
     return mat

@@ -21,7 +21,6 @@ import dataclasses
 
 import numpy as np
 
-from hwangmod.bop.layout import model_name
 from hwangmod.config import Field as F
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import look_at, project_cam, rot_about
@@ -30,8 +29,7 @@ from hwangmod.scene import tree
 from hwangmod.scene.assets import inside_hull, shapes_collide
 from hwangmod.scene.draws import count, count_check, pick, scene_rng, stream_rng, uniform
 from hwangmod.scene.fruit import FruitKinds
-from hwangmod.scene.lights import sample_lights
-from hwangmod.scene.spec import SPEC_VERSION, SamplingInputs, SceneSpec, posed_meshes
+from hwangmod.scene.spec import SamplingInputs, SceneSpec, posed_meshes
 
 FRUIT_TRIES = 25  # twig tips / poses tried per fruit before it is left out
 NEAR_TIPS = 8  # a cluster's fruit hang from the tips nearest its first fruit's tip
@@ -130,7 +128,7 @@ def _occluder(kind: str, gen: dict, part: str | None, R, t, label: str) -> dict:
 
 def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: int) -> SceneSpec:
     """Sample orchard scene ``scene_index`` (see the module docstring)."""
-    from hwangmod.scene.sampler import sample_background
+    from hwangmod.scene.sampler import finish_scene
 
     if inputs.sequence:
         raise HwangmodError("the orchard layout does not support [sequence] trajectories yet "
@@ -168,21 +166,7 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
     occluders.append(_occluder("ground", ground, None, np.eye(3), np.zeros(3), f"ground_{tag}"))
     views = orchard_views(trng, preset, inputs, assets, fruits, occluders, gen, scene_index)
     centroid = np.mean([f["t"] for f in fruits], axis=0)
-    for v in views:
-        v["cycles_seed"] = int(rng.integers(0, CYCLES_SEED_MAX))
-    lights = sample_lights(rng, preset["lights"], centroid, stream_rng(inputs.seed, scene_index, "sky"))
-    return {
-        "version": SPEC_VERSION,
-        "scene_index": int(scene_index),
-        "job_seed": int(inputs.seed),
-        "preset": preset["scene"]["name"],
-        "image": {"width": inputs.width, "height": inputs.height, "K": np.array(inputs.K, float)},
-        "fruits": [dict(f, model=model_name(f["obj_id"])) for f in fruits],
-        "occluders": occluders,
-        "lights": lights,
-        "background": sample_background(rng, preset["background"], centroid, views),
-        "views": views,
-    }
+    return finish_scene(rng, preset, inputs, scene_index, fruits, occluders, views, centroid)
 
 
 # ---------------------------------------------------------------- fruit

@@ -86,10 +86,20 @@ def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scen
     occluders = branches + place_leaves(rng, preset["leaves"], assets, placed, fruits, views, centroid)
     if not seq:  # sequence frames are kept as they are
         resample_hidden_views(rng, preset, inputs, assets, fruits, occluders, views, centroid, scene_index)
+    out = finish_scene(rng, preset, inputs, scene_index, fruits, occluders, views, centroid)
+    if seq:
+        out["sequence"] = {"trajectory": seq["trajectory"], "frames": len(views)}
+    return out
+
+
+def finish_scene(rng, preset: dict, inputs: SamplingInputs, scene_index: int, fruits, occluders, views,
+                 centroid) -> SceneSpec:
+    """The last draws of every layout — each view's Cycles seed, the lights, the background — and the
+    SceneSpec of the placed fruit, occluders and views (``centroid``: mm, world, the lights' and dome's centre)."""
     for v in views:
         v["cycles_seed"] = int(rng.integers(0, CYCLES_SEED_MAX))
     lights = sample_lights(rng, preset["lights"], centroid, stream_rng(inputs.seed, scene_index, "sky"))
-    out = {
+    return {
         "version": SPEC_VERSION,
         "scene_index": int(scene_index),
         "job_seed": int(inputs.seed),
@@ -101,9 +111,6 @@ def sample_scene(preset: dict, inputs: SamplingInputs, assets: SceneAssets, scen
         "background": sample_background(rng, preset["background"], centroid, views),
         "views": views,
     }
-    if seq:
-        out["sequence"] = {"trajectory": seq["trajectory"], "frames": len(views)}
-    return out
 
 
 # ---------------------------------------------------------------- fruit
