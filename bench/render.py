@@ -52,19 +52,19 @@ print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), 
                                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
-# one process renders a long shard scene after scene with one renderer: resident memory after each scene
+# one process renders a long shard (one render_job, as a farm node does): resident memory after each scene
 MEMORY = r"""
 import json, os, sys
 from pathlib import Path
-from hwangmod.farm.job import load_job
-from hwangmod.farm.runner import make_renderer, render_job
-spec = load_job(sys.argv[1], out=sys.argv[2])
-renderer = make_renderer(spec.render)
+from hwangmod.farm import runner
 page = os.sysconf("SC_PAGE_SIZE") / 2**20
 mem = []
-for k in range(spec.job["scenes"]):
-    render_job(spec, progress=False, scene_indices=[k], renderer=renderer, finalize=False)
+record_done = runner._record_done
+def recording(*args, **kw):  # called once after each completed scene
+    record_done(*args, **kw)
     mem.append(int(Path("/proc/self/statm").read_text().split()[1]) * page)
+runner._record_done = recording
+runner.render_job(sys.argv[1], out=sys.argv[2], progress=False)
 print("BENCH_JSON " + json.dumps({"rss_mb": mem}))
 """
 
@@ -222,7 +222,7 @@ def presets_bench(a) -> None:
                         height=120, samples=4, name="memory")
             mem = _child(MEMORY, mjob, d / "memory-out")[1]["rss_mb"]
     rows = []
-    for p in names:
+    for p in names if a.runs else []:
         n = runs[p][0]["images"]
         other = [x["wall_s"] - sum(x["stages"].get(k, 0.0) for k in STAGES) for x in runs[p]]
         for stage, values in [("process start + imports + renderer init", other)] + [
@@ -236,7 +236,7 @@ def presets_bench(a) -> None:
             sp = spread(values)
             rows.append({"preset": p, "stage": stage, "runs": sp["runs"], "min_s_per_image": sp["min"],
                          "median_s_per_image": sp["median"], "max_s_per_image": sp["max"]})
-    if len(names) == 2:
+    if len(names) == 2 and a.runs:
         a0, b0 = (runs[p] for p in names)
         sp = spread([y["wall_s"] / y["images"] / (x["wall_s"] / x["images"]) for x, y in zip(a0, b0)])
         rows.append({"preset": f"{names[1]} / {names[0]}", "stage": "wall per image ratio (same run)", "runs": sp["runs"],

@@ -4,7 +4,7 @@
 
 Writes, under docs/images/realism/: ``aa_before.png`` / ``aa_after.png`` (one canopy view rendered with
 the old 0.01 px filter and the new Blackman-Harris 1.5 px, a 3x nearest-neighbour crop so the pixels show),
-``orchard_contact.png`` (12 views of the preset with the default job's camera effects, 4 x 3, 320x240 each), ``orchard_overlay.png`` (one
+``orchard_contact.jpg`` (12 views of the preset with the default job's camera effects, 4 x 3, 320x240 each), ``orchard_overlay.png`` (one
 view with its visible masks outlined and its amodal masks dashed in), and docs/images/orchard_example.png
 (the README's picture: RGB beside the mask overlay). Every picture comes from a job rendered here from
 a fixed seed, so reruns give the same pictures. The other features' before/after pairs are made by their
@@ -132,7 +132,8 @@ def orchard(d: Path, preset: str, spp: int):
     print(f"{near} of {len(views)} views have a fruit within the harvest range (< 300 mm)")
     tiles = [v[0] for v in views]
     rows = [np.hstack(tiles[i:i + 4]) for i in range(0, 12, 4)]
-    _save(OUT / "orchard_contact.png", np.vstack(rows))
+    sheet = np.vstack(rows)  # JPEG: sensor noise makes a PNG of it 1.6 MB
+    cv2.imwrite(str(OUT / "orchard_contact.jpg"), sheet[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 88])
     best = max(views, key=lambda v: sum(int(m.sum()) for m in v[1]))  # the view showing the most fruit
     ov = overlay(*best)
     _save(OUT / "orchard_overlay.png", ov)

@@ -185,22 +185,19 @@ def stem_point(shape) -> np.ndarray:
     return np.array([0.0, 0.0, v[near, 2].max() if near.any() else v[:, 2].max()])
 
 
-_COARSE: dict[int, object] = {}
-
-
 def coarse(shape, n: int = COARSE_FACETS):
     """``shape`` with its hull cut down to ~n facets whose normals spread over the sphere: the intersection
     of fewer of the hull's halfspaces contains the hull, so every test stays conservative, and is ~10x faster."""
-    key = id(shape)
-    if key not in _COARSE:
+    cache = shape.__dict__.setdefault("_coarse_hulls", {})  # on the shape: freed with it (a job's assets)
+    if n not in cache:
         eq = shape.hull_eq
         if len(eq) > n:
             k = np.arange(n) + 0.5
             phi, z = np.pi * (1 + 5**0.5) * k, 1 - 2 * k / n  # Fibonacci sphere directions
             dirs = np.c_[np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z]
             eq = eq[np.unique(np.argmax(dirs @ eq[:, :3].T, axis=1))]
-        _COARSE[key] = (shape, dataclasses.replace(shape, hull_eq=eq))
-    return _COARSE[key][1]
+        cache[n] = dataclasses.replace(shape, hull_eq=eq)
+    return cache[n]
 
 
 def _seg_dist(P, a, b):
