@@ -195,7 +195,7 @@ occluders = "{REPO / 'meshes/occluders'}"
 width = {width or a.width}
 height = {height or a.height}
 samples = {samples or a.samples}
-adaptive_threshold = 0.0
+adaptive_threshold = {getattr(a, "adaptive", 0.0)}
 """)
     return d / f"{name}.toml"
 
@@ -251,7 +251,7 @@ def presets_bench(a) -> None:
         rows.append({"preset": "memory", "stage": "RSS slope over the second half, MB/scene", "runs": 1,
                      "min_s_per_image": slope, "median_s_per_image": slope, "max_s_per_image": slope})
     report("render_presets", rows, meta={"width": a.width, "height": a.height, "samples": a.samples,
-                                         "adaptive_sampling": False, "scenes": a.scenes, "runs": runs, "memory_rss_mb": mem})
+                                         "adaptive_threshold": a.adaptive, "scenes": a.scenes, "runs": runs, "memory_rss_mb": mem})
 
 
 def main() -> None:
@@ -263,6 +263,8 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--presets", default="volume,orchard", help="comma-separated scenes/*.toml presets to compare")
     ap.add_argument("--memory-scenes", type=int, default=50, help="orchard scenes in the memory run (0: skip)")
+    ap.add_argument("--adaptive", type=float, default=0.0,
+                    help="presets mode: Cycles' adaptive sampling threshold (0 = off: exactly --samples per pixel)")
     ap.add_argument("--bare", action="store_true", help="instead: hwangmod against a bare Cycles render")
     a = ap.parse_args()
     if not a.bare:
