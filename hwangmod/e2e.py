@@ -22,6 +22,27 @@ from pathlib import Path
 from hwangmod.errors import HwangmodError
 
 REPO = Path(__file__).resolve().parents[1]
+SINGLE_TEST_INSTANCES = 300  # single-fruit test instances for a +-3-point 95 % interval on ADD-S@10 % near 90 %
+ALL_FRUIT_MIN_VISIB = 0.5  # ripeness_accuracy_all counts every GT fruit at least this visible
+
+
+def wilson_interval(k: int, n: int, z: float = 1.96) -> list[float] | None:
+    """The 95 % Wilson score interval of a rate k / n, in percent (None for n = 0)."""
+    if n == 0:
+        return None
+    p = k / n
+    c = (p + z * z / (2 * n)) / (1 + z * z / n)
+    h = z * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5 / (1 + z * z / n)
+    return [100 * max(0.0, c - h), 100 * min(1.0, c + h)]
+
+
+def adds_at_10(instances: list[dict]) -> dict:
+    """ADD-S@10 % pooled over instances (each counts once, whatever its class): percent, count, interval."""
+    from hwangmod.evaluate.poses import ADD_FRACTION
+
+    k = sum(r["adi"] < ADD_FRACTION * r["diameter"] for r in instances)
+    n = len(instances)
+    return {"value": 100 * k / n if n else 0.0, "instances": n, "ci95": wilson_interval(k, n)}
 
 
 def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str, engine: str, w: int, h: int, spp: int):
@@ -68,11 +89,12 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
     n_train = scenes or max(20, int(10 * budget_min))  # per preset
     n_test = max(10, n_train // 5)
+    n_test_single = n_test if scenes else max(n_test, -(-SINGLE_TEST_INSTANCES // 2))  # 2 views per scene
     W, H, spp = 160, 120, 8
     parts = {}
     for name, preset, n, s, split in (("train-single", "single", n_train, seed + 1, "train_pbr"),
                                       ("train-multi", "volume", n_train, seed + 2, "train_pbr"),
-                                      ("test-single", "single", n_test, seed + 101, "test"),
+                                      ("test-single", "single", n_test_single, seed + 101, "test"),
                                       ("test-multi", "volume", n_test, seed + 102, "test")):
         job = _job(out / f"{name}.toml", preset, out / name, n, s, split, engine, W, H, spp)
         parts[name] = render_job(job, progress=progress)
@@ -85,7 +107,8 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     model = trainer(train_root, "train_pbr", phi=phi, out=out / "run", seed=seed, threads=threads, progress=progress)
     hist = model.fit(epochs=10_000, budget_s=budget_s)
     t_train = time.perf_counter() - t_start - t_render
-    rep = {"engine": engine, "image_size": [W, H], "samples": spp, "network_input": list(model.size), "phi": phi,
+    rep = {"input": "rgb", "device": str(getattr(model, "device", "cpu")),
+           "engine": engine, "image_size": [W, H], "samples": spp, "network_input": list(model.size), "phi": phi,
            "train_images": len(model.ds), "epochs": model.epoch, "steps": model.step,
            "final_loss": hist[-1]["loss"] if hist else None, "render_s": t_render, "train_s": t_train}
     for name in ("test-single", "test-multi"):
@@ -94,31 +117,47 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
         rep[f"{name}_fps"] = pr["fps"]
         gt = load_split(out / name, "test")
         res = load_results(csv) if pr["detections"] else []
+        ev = evaluate_poses(res, gt, vsd=False)
+        adds = adds_at_10(ev["instances"])
         if name == "test-single":
-            ev = evaluate_poses(res, gt, vsd=False)
             rep["single_accuracy"] = ev["accuracy"]
             rep["single_bop19"] = ev["bop19"]
-            rep["ADD-S@10%"] = ev["accuracy"].get("mean", {}).get("ADD-S", 0.0)
+            rep["ADD-S@10%"], rep["ADD-S@10%_instances"], rep["ADD-S@10%_ci95"] = (
+                adds["value"], adds["instances"], adds["ci95"])
         else:
+            rep["ADD-S@10%_multi"], rep["ADD-S@10%_multi_instances"] = adds["value"], adds["instances"]
             rp = evaluate_ripeness(res, gt)
             rep["ripeness_accuracy"] = rp["accuracy"]
-            rep["ripeness_detection_recall"] = rp["detection_recall"]
+            rep["detection_recall"] = rp["detection_recall"]
+            rep["detection_precision"] = rp["detection_precision"]
             rep["ripeness_confusion"] = rp["confusion"]
+            rp_all = evaluate_ripeness(res, gt, min_visib=ALL_FRUIT_MIN_VISIB)
+            rep["ripeness_accuracy_all"] = rp_all["all_correct_rate"]
+            rep["ripeness_accuracy_all_fruit"] = rp_all["gt_fruit"]
     rep["fps"] = min(rep["test-single_fps"] or 0, rep["test-multi_fps"] or 0)
     rep["total_s"] = time.perf_counter() - t_start
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=float))
     return rep
 
 
+def _pct(v) -> str:
+    return "-" if v is None else f"{100 * v:.1f}%"
+
+
 def format_report(rep: dict) -> str:
-    acc = "-" if rep.get("ripeness_accuracy") is None else f"{100 * rep['ripeness_accuracy']:.1f}%"
-    rec = "-" if rep.get("ripeness_detection_recall") is None else f"{100 * rep['ripeness_detection_recall']:.1f}%"
+    ci = rep.get("ADD-S@10%_ci95")
+    ci = f", 95 % interval {ci[0]:.1f}-{ci[1]:.1f}%" if ci else ""
     return "\n".join([
         f"data: {rep['engine']} {rep['image_size'][0]}x{rep['image_size'][1]}, {rep['train_images']} training images; "
-        f"network phi={rep['phi']} at {rep['network_input'][0]}x{rep['network_input'][1]}, {rep['epochs']} epochs "
-        f"({rep['train_s'] / 60:.1f} min)",
-        f"single-fruit test: ADD-S@10% {rep['ADD-S@10%']:.1f}%  (target >= 90%)",
-        f"multi-fruit test: ripeness accuracy {acc} on matched fruit (target >= 97.5%), detection recall {rec}",
+        f"network phi={rep['phi']} at {rep['network_input'][0]}x{rep['network_input'][1]}, input {rep['input']}, "
+        f"{rep['device']}, {rep['epochs']} epochs ({rep['train_s'] / 60:.1f} min)",
+        f"single-fruit test: ADD-S@10% {rep['ADD-S@10%']:.1f}% over {rep['ADD-S@10%_instances']} instances{ci}"
+        f"  (target >= 90%)",
+        f"multi-fruit test: ADD-S@10% {rep['ADD-S@10%_multi']:.1f}% over {rep['ADD-S@10%_multi_instances']} instances; "
+        f"ripeness accuracy {_pct(rep['ripeness_accuracy'])} on matched fruit (target >= 97.5%); found and right: "
+        f"{_pct(rep['ripeness_accuracy_all'])} of {rep['ripeness_accuracy_all_fruit']} fruit (visib >= "
+        f"{ALL_FRUIT_MIN_VISIB}); detection recall {_pct(rep['detection_recall'])}, precision "
+        f"{_pct(rep['detection_precision'])}",
         f"inference: {rep['fps']:.1f} FPS on {rep['network_input'][0]}x{rep['network_input'][1]} (target >= 17)",
         f"total {rep['total_s'] / 60:.1f} min",
     ])

@@ -29,7 +29,11 @@ def _box(K, R, t, pts) -> np.ndarray:
     return NO_BOX if b is None else b
 
 
-def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float = 0.0) -> dict:
+def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float = 0.0,
+                      min_visib: float = MIN_VISIB) -> dict:
+    """The confusion, recall, precision and accuracy above; GT fruit less visible than ``min_visib`` are
+    ignored. Also ``all_correct_rate`` = correct / every GT fruit counted (found *and* right, over all) and
+    ``detection_precision`` = matched / (matched + spurious)."""
     cm = gt.class_map
     obj_ids = sorted(gt.models)
     names = list(dict.fromkeys(cm.name(o) for o in obj_ids))  # classes, in obj_id order (ripe, unripe)
@@ -46,7 +50,7 @@ def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float =
         # every GT fruit can take a detection; those below MIN_VISIB are "ignored": a detection matched to
         # one is neither correct nor spurious, and missing them costs nothing
         gts = [(g["obj_id"], _box(K, g["cam_R_m2c"], g["cam_t_m2c"], gt.models[g["obj_id"]].pts),
-                inf["visib_fract"] >= MIN_VISIB) for g, inf in zip(img["gts"], img["infos"]) if g["obj_id"] in idx]
+                inf["visib_fract"] >= min_visib) for g, inf in zip(img["gts"], img["infos"]) if g["obj_id"] in idx]
         ds = sorted(dets.get(key, []), key=lambda r: -r["score"])
         used = set()
         sc = per_scene.setdefault(key[0], {"fruit": 0, "found": 0, "correct": 0})
@@ -87,7 +91,10 @@ def evaluate_ripeness(results, gt: SplitGT, iou: float = 0.5, min_score: float =
                                           "matrix": conf.tolist()},
             "matched": matched, "correct": correct, "accuracy": correct / matched if matched else None,
             "detection_recall": matched / int(conf[:n].sum()) if conf[:n].sum() else None,
-            "spurious": int(conf[n, :n].sum()), "per_scene": per_scene, "iou": iou}
+            "detection_precision": matched / (matched + int(conf[n, :n].sum())) if matched + conf[n, :n].sum() else None,
+            "all_correct_rate": correct / int(conf[:n].sum()) if conf[:n].sum() else None,
+            "gt_fruit": int(conf[:n].sum()), "spurious": int(conf[n, :n].sum()), "per_scene": per_scene, "iou": iou,
+            "min_visib": min_visib}
 
 
 def format_report(rep: dict) -> str:
