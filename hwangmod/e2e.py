@@ -89,7 +89,8 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
     n_train = scenes or max(20, int(10 * budget_min))  # per preset
     n_test = max(10, n_train // 5)
-    n_test_single = n_test if scenes else max(n_test, -(-SINGLE_TEST_INSTANCES // 2))  # 2 views per scene
+    # 2 views per scene; ~2 % of single fruit fall under visib 0.1 (a measured run: 294 of 300), hence 10 % more
+    n_test_single = n_test if scenes else max(n_test, -(-SINGLE_TEST_INSTANCES * 11 // 20))
     W, H, spp = 160, 120, 8
     parts = {}
     for name, preset, n, s, split in (("train-single", "single", n_train, seed + 1, "train_pbr"),
