@@ -6,10 +6,9 @@ and a second render with another filter (labels unchanged).
 
 import numpy as np
 import pytest
-
-from conftest import needs_bpy, write_job
 from test_render import CFG, _analytic_sphere, _scene_files, _sphere_scene, _sphere_spec, cycles
 
+from conftest import needs_bpy, write_job
 from hwangmod.farm.runner import render_job
 from hwangmod.render import blender as blender_mod
 

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from test_render import cycles
 
 from conftest import write_job
 from hwangmod import effects as fx
@@ -14,7 +15,6 @@ from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job
 from hwangmod.geometry import intrinsics
 from hwangmod.scene.spec import load_spec
-from test_render import cycles
 
 ALL_ON = """[sequence]
 enabled = true
