@@ -3,7 +3,12 @@
 Runs :func:`hwangmod.e2e.run_e2e` with the bundled EfficientPose (``--budget-min`` minutes, default 15, as
 the issue's target is stated), prints the report's headline keys as a table and writes the whole report
 to bench/results/e2e.json. Needs hwangmod[train] (and [render] for Cycles; the raster engine otherwise).
-Run: .venv/bin/python bench/e2e.py [--budget-min 15] [--out out/bench-e2e] [--threads 2] [--engine raster --scenes 3]
+Run: .venv/bin/python bench/e2e.py [--budget-min 15] [--input rgbd|rgb] [--out out/bench-e2e] [--threads 2]
+     [--engine raster --scenes 3]
+
+``--cross-domain`` instead trains one model per training preset (orchard, volume) for the same number of
+steps and tests each on the orchard, volume, single and canopy presets (:func:`hwangmod.e2e.run_cross_domain`):
+a table of ADD-S@10 %, detection recall and found-and-right ripeness, written to bench/results/e2e_cross.json.
 """
 
 from __future__ import annotations
@@ -29,14 +34,30 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--engine", choices=("cycles", "raster"), default=None, help="default: cycles when bpy imports")
     ap.add_argument("--scenes", type=int, default=None, help="training scenes per preset (default: from the budget)")
+    ap.add_argument("--input", choices=("rgb", "rgbd"), default="rgbd")
+    ap.add_argument("--cross-domain", action="store_true", help="the train-preset x test-preset table instead")
+    ap.add_argument("--steps", type=int, default=1500, help="--cross-domain: training steps per model")
+    ap.add_argument("--test-scenes", type=int, default=40, help="--cross-domain: scenes per test preset")
     a = ap.parse_args()
-    from hwangmod.e2e import run_e2e
+    from hwangmod.e2e import run_cross_domain, run_e2e
     from hwangmod.pose.predict import predict_split
     from hwangmod.pose.train import Trainer
 
+    if a.cross_domain:
+        shutil.rmtree(a.out, ignore_errors=True)
+        rep = run_cross_domain(a.out, train_scenes=a.scenes or 150, test_scenes=a.test_scenes, steps=a.steps,
+                               threads=a.threads, engine=a.engine, input=a.input, progress=False, trainer=Trainer,
+                               predict=predict_split)
+        rep = json.loads(json.dumps(rep, default=float))
+        rows = [{"train": tr, "test": te, "ADD-S@10%": c["ADD-S@10%"], "instances": c["instances"],
+                 "recall": c["detection_recall"], "precision": c["detection_precision"],
+                 "found+right": c["ripeness_accuracy_all"]} for tr, cols in rep["table"].items() for te, c in cols.items()]
+        report("e2e_cross", rows, meta={"threads": a.threads, "report": rep})
+        return
+
     shutil.rmtree(a.out, ignore_errors=True)  # "from nothing": nothing rendered or trained before
     rep = run_e2e(a.out, budget_min=a.budget_min, threads=a.threads, progress=False, trainer=Trainer,
-                  predict=predict_split, engine=a.engine, scenes=a.scenes)
+                  predict=predict_split, engine=a.engine, scenes=a.scenes, input=a.input)
     rep = json.loads(json.dumps(rep, default=float))  # numpy numbers -> JSON's
     rows = [{"key": k, "value": rep.get(k)} for k in KEYS]
     report("e2e", rows, meta={"budget_min": a.budget_min, "threads": a.threads, "engine": a.engine,

@@ -10,6 +10,9 @@ Each item is a dict::
     R, t        (N, 3, 3), (N, 3) model -> camera, t in mm
     visib_fract (N,) float
     masks, masks_visib  (N, H, W) bool, only with ``masks=True``
+    depth       (H, W) float32 mm, 0 = invalid, only with ``depth`` set: ``"noisy"`` (depth_noisy/, the
+                D435 model), ``"exact"`` (depth/) or ``"auto"`` (depth_noisy/ where the scene has it, else
+                depth/); resized nearest-neighbour (depth is never blended across an edge)
     scene_id, im_id, gt_ids
 
 Filters: ``min_visib_fract`` (instances below are dropped), ``classes`` (obj_ids), ``scenes``; images left
@@ -30,11 +33,28 @@ from hwangmod.bop.dataset import load_scene
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import scale_intrinsics
 
+DEPTH_SOURCES = (None, "auto", "noisy", "exact")
+
+
+def depth_path(sl, im_id: int, source: str = "auto") -> Path:
+    """The depth PNG an item reads: depth_noisy/ for ``noisy`` (and for ``auto`` where it exists), else depth/."""
+    noisy = sl.depth(im_id, noisy=True)
+    if source == "noisy" or (source == "auto" and noisy.exists()):
+        if not noisy.exists():
+            raise HwangmodError("no depth_noisy image (render with [depth_noise] enabled = true)", noisy)
+        return noisy
+    return sl.depth(im_id)
+
 
 class BopDataset:
     def __init__(self, root, split: str, size: tuple[int, int] | None = None, min_visib_fract: float = 0.0,
-                 classes=None, scenes=None, masks: bool = False, cache: bool = False, skip_empty: bool = False):
+                 classes=None, scenes=None, masks: bool = False, cache: bool = False, skip_empty: bool = False,
+                 depth: str | None = None):
         root = Path(root)
+        if depth not in DEPTH_SOURCES:
+            raise HwangmodError(f"depth must be one of {DEPTH_SOURCES[1:]} or None, got {depth!r}")
+        self.depth = depth
+        self._depth_cache: dict[int, np.ndarray] = {}
         dl = layout.DatasetLayout(root)
         dl.require_split(split)
         self.root, self.split, self.size, self.masks, self.cache = root, split, size, masks, cache
@@ -70,6 +90,17 @@ class BopDataset:
             self._cache[idx] = rgb
         return rgb
 
+    def _depth(self, idx: int) -> np.ndarray:
+        if idx in self._depth_cache:
+            return self._depth_cache[idx]
+        sl, im, cam = self.items[idx][:3]
+        d = images.load_depth(depth_path(sl, im, self.depth), cam["depth_scale"])
+        if self.size is not None and (d.shape[1], d.shape[0]) != tuple(self.size):
+            d = cv2.resize(d, tuple(self.size), interpolation=cv2.INTER_NEAREST)
+        if self.cache:
+            self._depth_cache[idx] = d
+        return d
+
     def __getitem__(self, idx: int) -> dict:
         sl, im, cam, gts, infos, gt_ids = self.items[idx]
         rgb = self._image(idx)
@@ -98,6 +129,8 @@ class BopDataset:
             "t": np.array([g["cam_t_m2c"] for g in gts], float).reshape(-1, 3),
             "visib_fract": np.array([i["visib_fract"] for i in infos], float),
         }
+        if self.depth is not None:
+            out["depth"] = self._depth(idx)
         if self.masks:
             ms, vs = [], []
             for g in gt_ids:

@@ -63,21 +63,23 @@ width = {w}
 height = {h}
 samples = {spp}
 adaptive_threshold = 0.0
+[depth_noise]
+enabled = true
 """)
     return path
 
 
 def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int = 2, scenes: int | None = None,
-            engine: str | None = None, phi: int = 1, progress: bool = True, *, trainer, predict) -> dict:
+            engine: str | None = None, phi: int = 1, progress: bool = True, *, trainer, predict,
+            input: str = "rgbd", device: str = "auto") -> dict:
     """Render, train, predict, evaluate (see the module docstring) -> the report (also OUT/report.json).
 
-    ``trainer(root, split, phi=, out=, seed=, threads=, progress=)`` must offer ``fit(epochs=, budget_s=)``
-    -> history, ``size``, ``ds``, ``epoch`` and ``step``; ``predict(run_dir, dataset, split, csv,
-    threads=)`` writes a BOP19 results CSV and returns {"fps", "detections", ...}."""
-    from hwangmod.evaluate.data import load_split
-    from hwangmod.evaluate.poses import evaluate_poses
-    from hwangmod.evaluate.results import load_results
-    from hwangmod.evaluate.ripeness import evaluate_ripeness
+    ``trainer(root, split, phi=, out=, seed=, threads=, progress=, input=, device=)`` must offer
+    ``fit(epochs=, budget_s=)`` -> history, ``size``, ``ds``, ``epoch``, ``step`` and ``device``;
+    ``predict(run_dir, dataset, split, csv, threads=, depth_fit=)`` writes a BOP19 results CSV and returns
+    {"fps", "detections", ...}; ``depth_fit`` None is the model's own way (refit t from depth for rgbd
+    models), True / False force it. Every data set carries depth_noisy (the D435 model): rgbd trains on it.
+    The headline keys come from the model's own way; ``variants`` holds the ADD-S figures of both ways."""
     from hwangmod.farm.merge import merge
     from hwangmod.farm.runner import render_job
 
@@ -105,39 +107,109 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     t_render = time.perf_counter() - t_start
     reserve = 90.0  # seconds kept for prediction and evaluation
     budget_s = max(30.0, budget_min * 60 - t_render - reserve)
-    model = trainer(train_root, "train_pbr", phi=phi, out=out / "run", seed=seed, threads=threads, progress=progress)
+    model = trainer(train_root, "train_pbr", phi=phi, out=out / "run", seed=seed, threads=threads, progress=progress,
+                    input=input, device=device)
     hist = model.fit(epochs=10_000, budget_s=budget_s)
     t_train = time.perf_counter() - t_start - t_render
-    rep = {"input": "rgb", "device": str(getattr(model, "device", "cpu")),
+    rep = {"input": input, "device": str(getattr(model, "device", "cpu")),
            "engine": engine, "image_size": [W, H], "samples": spp, "network_input": list(model.size), "phi": phi,
            "train_images": len(model.ds), "epochs": model.epoch, "steps": model.step,
            "final_loss": hist[-1]["loss"] if hist else None, "render_s": t_render, "train_s": t_train}
-    for name in ("test-single", "test-multi"):
-        csv = out / f"effpose_hwangmod-test-{name.split('-')[1]}.csv"
-        pr = predict(out / "run", out / name, "test", csv, threads=threads)
-        rep[f"{name}_fps"] = pr["fps"]
-        gt = load_split(out / name, "test")
-        res = load_results(csv) if pr["detections"] else []
-        ev = evaluate_poses(res, gt, vsd=False)
-        adds = adds_at_10(ev["instances"])
-        if name == "test-single":
-            rep["single_accuracy"] = ev["accuracy"]
-            rep["single_bop19"] = ev["bop19"]
-            rep["ADD-S@10%"], rep["ADD-S@10%_instances"], rep["ADD-S@10%_ci95"] = (
-                adds["value"], adds["instances"], adds["ci95"])
-        else:
-            rep["ADD-S@10%_multi"], rep["ADD-S@10%_multi_instances"] = adds["value"], adds["instances"]
-            rp = evaluate_ripeness(res, gt)
-            rep["ripeness_accuracy"] = rp["accuracy"]
-            rep["detection_recall"] = rp["detection_recall"]
-            rep["detection_precision"] = rp["detection_precision"]
-            rep["ripeness_confusion"] = rp["confusion"]
-            rp_all = evaluate_ripeness(res, gt, min_visib=ALL_FRUIT_MIN_VISIB)
-            rep["ripeness_accuracy_all"] = rp_all["all_correct_rate"]
-            rep["ripeness_accuracy_all_fruit"] = rp_all["gt_fruit"]
+    own = "network+depth_fit" if input == "rgbd" else "network"
+    rep["depth_fit"] = own != "network"
+    rep["variants"] = {}
+    for variant, fit in (("network", False), ("network+depth_fit", True)):
+        rep["variants"][variant] = v = {}
+        for name in ("test-single", "test-multi"):
+            csv = out / f"effpose_hwangmod-test-{name.split('-')[1]}{'' if variant == own else '-' + variant}.csv"
+            pr = predict(out / "run", out / name, "test", csv, threads=threads, depth_fit=fit)
+            ev = _evaluate(csv, pr, out / name, multi=name == "test-multi" and variant == own)
+            v[name] = {"ADD-S@10%": ev["adds"]["value"], "ADD-S@10%_ci95": ev["adds"]["ci95"],
+                       "instances": ev["adds"]["instances"], "fps": pr["fps"]}
+            if variant != own:
+                continue
+            rep[f"{name}_fps"] = pr["fps"]
+            if name == "test-single":
+                rep["single_accuracy"], rep["single_bop19"] = ev["poses"]["accuracy"], ev["poses"]["bop19"]
+                rep["ADD-S@10%"], rep["ADD-S@10%_instances"], rep["ADD-S@10%_ci95"] = (
+                    ev["adds"]["value"], ev["adds"]["instances"], ev["adds"]["ci95"])
+            else:
+                rep["ADD-S@10%_multi"], rep["ADD-S@10%_multi_instances"] = ev["adds"]["value"], ev["adds"]["instances"]
+                rep.update(ev["ripeness"])
     rep["fps"] = min(rep["test-single_fps"] or 0, rep["test-multi_fps"] or 0)
     rep["total_s"] = time.perf_counter() - t_start
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=float))
+    return rep
+
+
+def _evaluate(csv, pr: dict, dataset, multi: bool) -> dict:
+    """One prediction CSV on its test set -> {poses (evaluate_poses), adds (pooled ADD-S@10 %), ripeness
+    (the report's ripeness and detection keys; multi-fruit sets only)}."""
+    from hwangmod.evaluate.data import load_split
+    from hwangmod.evaluate.poses import evaluate_poses
+    from hwangmod.evaluate.results import load_results
+    from hwangmod.evaluate.ripeness import evaluate_ripeness
+
+    gt = load_split(dataset, "test")
+    res = load_results(csv) if pr["detections"] else []
+    ev = evaluate_poses(res, gt, vsd=False)
+    out = {"poses": ev, "adds": adds_at_10(ev["instances"]), "ripeness": {}}
+    if multi:
+        rp = evaluate_ripeness(res, gt)
+        rp_all = evaluate_ripeness(res, gt, min_visib=ALL_FRUIT_MIN_VISIB)
+        out["ripeness"] = {"ripeness_accuracy": rp["accuracy"], "detection_recall": rp["detection_recall"],
+                           "detection_precision": rp["detection_precision"], "ripeness_confusion": rp["confusion"],
+                           "ripeness_accuracy_all": rp_all["all_correct_rate"],
+                           "ripeness_accuracy_all_fruit": rp_all["gt_fruit"]}
+    return out
+
+
+CROSS_TRAIN = ("orchard", "volume")
+CROSS_TEST = ("orchard", "volume", "single", "canopy")
+
+
+def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_presets=CROSS_TEST, train_scenes: int = 150,
+                     test_scenes: int = 40, steps: int = 1500, seed: int = 0, threads: int = 2, engine: str | None = None,
+                     phi: int = 1, input: str = "rgbd", device: str = "auto", progress: bool = True, *, trainer,
+                     predict) -> dict:
+    """What each randomisation buys: one model per training preset, the same number of training steps each
+    (a fair budget whatever else the machine does), every model on every test preset. Cells: pooled
+    ADD-S@10 % over every GT (visib >= 0.1), detection recall and precision, found-and-right ripeness over
+    fruit with visib >= 0.5. -> {"table": {train: {test: cell}}, ...}, also OUT/cross_domain.json."""
+    from hwangmod.farm.runner import render_job
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
+    W, H, spp = 160, 120, 8
+    t0 = time.perf_counter()
+    render_s = {}
+    for k, (role, presets, n) in enumerate((("test", test_presets, test_scenes), ("train", train_presets, train_scenes))):
+        for i, preset in enumerate(presets):
+            name = f"{role}-{preset}"
+            t = time.perf_counter()
+            render_job(_job(out / f"{name}.toml", preset, out / name, n, seed + 200 + 100 * k + i,
+                            "test" if role == "test" else "train_pbr", engine, W, H, spp), progress=progress)
+            render_s[name] = time.perf_counter() - t
+    table, train_s = {}, {}
+    for preset in train_presets:
+        t = time.perf_counter()
+        model = trainer(out / f"train-{preset}", "train_pbr", phi=phi, out=out / f"run-{preset}", seed=seed,
+                        threads=threads, progress=progress, input=input, device=device)
+        model.fit(epochs=10_000, max_steps=steps)
+        train_s[preset] = time.perf_counter() - t
+        table[preset] = {}
+        for test in test_presets:
+            csv = out / f"effpose_{preset}-on-{test}.csv"
+            pr = predict(out / f"run-{preset}", out / f"test-{test}", "test", csv, threads=threads, depth_fit=None)
+            ev = _evaluate(csv, pr, out / f"test-{test}", multi=True)
+            table[preset][test] = {"ADD-S@10%": ev["adds"]["value"], "ADD-S@10%_ci95": ev["adds"]["ci95"],
+                                   "instances": ev["adds"]["instances"], **{k: ev["ripeness"][k] for k in (
+                                       "detection_recall", "detection_precision", "ripeness_accuracy_all")}}
+    rep = {"table": table, "input": input, "engine": engine, "image_size": [W, H], "samples": spp, "phi": phi,
+           "steps": steps, "train_scenes": train_scenes, "test_scenes": test_scenes, "render_s": render_s,
+           "train_s": train_s, "total_s": time.perf_counter() - t0}
+    (out / "cross_domain.json").write_text(json.dumps(rep, indent=1, default=float))
     return rep
 
 
@@ -159,6 +231,9 @@ def format_report(rep: dict) -> str:
         f"{_pct(rep['ripeness_accuracy_all'])} of {rep['ripeness_accuracy_all_fruit']} fruit (visib >= "
         f"{ALL_FRUIT_MIN_VISIB}); detection recall {_pct(rep['detection_recall'])}, precision "
         f"{_pct(rep['detection_precision'])}",
+        "ADD-S@10% single / multi by way of predicting t: " + "; ".join(
+            f"{k} {v['test-single']['ADD-S@10%']:.1f}% / {v['test-multi']['ADD-S@10%']:.1f}%"
+            for k, v in rep.get("variants", {}).items()),
         f"inference: {rep['fps']:.1f} FPS on {rep['network_input'][0]}x{rep['network_input'][1]} (target >= 17)",
         f"total {rep['total_s'] / 60:.1f} min",
     ])

@@ -45,7 +45,12 @@ def test_e2e_report_keys_and_ranges(tmp_path):
                 "ripeness_accuracy_all", "detection_recall", "detection_precision", "fps", "total_s", "input",
                 "device"):
         assert key in saved, key
-    assert saved["input"] == "rgb" and saved["device"] == "cpu"
+    assert saved["input"] == "rgbd" and saved["device"] == "cpu" and saved["depth_fit"] is True
+    # both ways of predicting t are reported; the headline is the rgbd model's own (network + depth fit)
+    v = saved["variants"]
+    assert set(v) == {"network", "network+depth_fit"}
+    assert v["network+depth_fit"]["test-single"]["ADD-S@10%"] == saved["ADD-S@10%"]
+    assert v["network"]["test-single"]["instances"] == saved["ADD-S@10%_instances"]
     assert 0 <= saved["ADD-S@10%"] <= 100 and 0 <= saved["ADD-S@10%_multi"] <= 100
     lo, hi = saved["ADD-S@10%_ci95"]
     assert 0 <= lo <= saved["ADD-S@10%"] <= hi <= 100
@@ -66,3 +71,27 @@ def test_e2e_report_keys_and_ranges(tmp_path):
 
     assert saved["ADD-S@10%_instances"] == count(tmp_path / "e2e" / "test-single", 0.1)
     assert saved["ripeness_accuracy_all_fruit"] == count(tmp_path / "e2e" / "test-multi", 0.5)
+
+
+@pytest.mark.slow
+def test_cross_domain_table_is_train_by_test(tmp_path):
+    from hwangmod.e2e import run_cross_domain
+    from hwangmod.pose.predict import predict_split
+    from hwangmod.pose.train import Trainer
+
+    rep = run_cross_domain(tmp_path / "x", train_presets=("volume", "single"), test_presets=("single", "canopy"),
+                           train_scenes=2, test_scenes=2, steps=3, engine="raster", phi=0, threads=1, progress=False,
+                           trainer=Trainer, predict=predict_split)
+    saved = json.loads((tmp_path / "x" / "cross_domain.json").read_text())
+    assert list(saved["table"]) == ["volume", "single"] and saved["steps"] == 3
+    for row in saved["table"].values():
+        assert list(row) == ["single", "canopy"]
+        for cell in row.values():
+            assert 0 <= cell["ADD-S@10%"] <= 100 and cell["instances"] > 0
+            assert all(cell[k] is None or 0 <= cell[k] <= 1 for k in ("detection_recall", "ripeness_accuracy_all"))
+    # each model trained exactly the steps asked for, whatever the preset's image count
+    for preset in ("volume", "single"):
+        hist = json.loads((tmp_path / "x" / f"run-{preset}" / "history.json").read_text())
+        assert hist[-1]["step"] == 3
+    # every cell's instance count is the test set's GT with visib >= 0.1, the same for both rows
+    assert rep["table"]["volume"]["canopy"]["instances"] == rep["table"]["single"]["canopy"]["instances"]

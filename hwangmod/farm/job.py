@@ -14,6 +14,7 @@ from hwangmod.bop.layout import eval_models_beside
 from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
+from hwangmod.render.device import DEVICES as RENDER_DEVICES
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.spec import SamplingInputs
 
@@ -42,6 +43,7 @@ SCHEMA = {
         "denoiser": F("choice", "none", choices=("none", "oidn")),
         "light_bounces": F(int, 4, non_negative),
         "threads": F(int, 0, non_negative),
+        "device": F("choice", "auto", choices=RENDER_DEVICES),  # Cycles: auto (OptiX, CUDA, else CPU), cpu, cuda, optix
         "filter_width": F(float, 1.5, positive),  # RGB pixel filter width (px); labels: see render/blender.py
         "pixel_filter": F("choice", "blackman_harris", choices=("blackman_harris", "gaussian", "box")),
         "depth_scale": F(float, 0.1, positive),

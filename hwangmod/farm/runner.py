@@ -62,12 +62,14 @@ class RenderSummary:
     images: int = 0
     seconds: float = 0.0
     finalized: bool = False
+    device: str = ""  # the renderer's device (Cycles: "CPU", "OPTIX (NVIDIA H100 ...)", ...)
     stages: dict = field(default_factory=lambda: defaultdict(float))
 
     def line(self) -> str:
         rate = self.images / self.seconds if self.seconds > 0 else 0.0
         s = (f"rendered {self.scenes_done} scenes ({self.images} images) in {self.seconds:.1f} s "
-             f"({rate * 3600:.0f} images/h), skipped {self.scenes_skipped} complete")
+             f"({rate * 3600:.0f} images/h{', on ' + self.device if self.device else ''}), "
+             f"skipped {self.scenes_skipped} complete")
         if self.scenes_failed:
             s += f", {self.scenes_failed} FAILED (hwangmod jobs status shows why)"
         return s + f" -> {self.out}/{self.split}" + ("" if self.finalized else " (not finalized: scenes remain)")
@@ -222,6 +224,7 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
                     _record_failure(root, split, k, exc)
                     summ.scenes_failed += 1
                     continue
+                summ.device = summ.device or getattr(renderer, "device", "")
                 _record_done(root, split, k, t0, j["views"], shard)
                 marker.set(k, "done")
                 summ.images += j["views"]

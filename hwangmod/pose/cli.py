@@ -21,7 +21,15 @@ def add_parser(sub) -> None:
     p = sub.add_parser("train", help="train the bundled EfficientPose on a BOP dataset (needs hwangmod[train])")
     p.add_argument("dataset")
     p.add_argument("--split", default="train_pbr")
-    p.add_argument("--phi", type=int, default=0, help="compound scaling coefficient (0 = smallest)")
+    p.add_argument("--preset", choices=["paper"], help="paper: phi 0 at 512 px, 80/20 split by scene, 6D augmentation")
+    p.add_argument("--phi", type=int, default=None, help="compound scaling coefficient (default 0 = smallest)")
+    p.add_argument("--long-side", type=int, default=None, help="network input long side in px (default 128 + 32 phi)")
+    p.add_argument("--val", type=float, default=None, help="fraction of scenes held out for a validation loss")
+    p.add_argument("--input", choices=["rgb", "rgbd"], default="rgb",
+                   help="rgbd: depth_noisy (or depth) as two more input channels")
+    p.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                   help="auto: CUDA when torch sees a GPU (mixed precision, DataLoader workers), else the CPU")
+    p.add_argument("--workers", type=int, default=None, help="DataLoader processes (default: 0 on the CPU, up to 4 on CUDA)")
     p.add_argument("--epochs", type=int, default=50)
     p.add_argument("--batch", type=int, default=16)
     p.add_argument("--lr", type=float, default=2e-3)
@@ -38,6 +46,10 @@ def add_parser(sub) -> None:
     q.add_argument("--out", required=True, help="results CSV")
     q.add_argument("--threads", type=int, default=1)
     q.add_argument("--min-score", type=float, default=0.3)
+    q.add_argument("--depth-fit", choices=["auto", "on", "off"], default="auto",
+                   help="refit t from the depth image (auto: for rgbd models)")
+    q.add_argument("--held-out", action="store_true", help="only the scenes the run held out (its split.json)")
+    q.add_argument("--device", choices=["auto", "cpu", "cuda"], default="cpu")
     q.set_defaults(func=run_predict)
     e = sub.add_parser("e2e", help="render, train, predict, evaluate: the end-to-end proof")
     e.add_argument("--out", default="out/e2e")
@@ -47,18 +59,30 @@ def add_parser(sub) -> None:
     e.add_argument("--scenes", type=int, help="training scenes per preset (default from the budget)")
     e.add_argument("--engine", choices=["cycles", "raster"])
     e.add_argument("--phi", type=int, default=1, help="model size (1: 160 px input, the best in 15 min here)")
+    e.add_argument("--input", choices=["rgb", "rgbd"], default="rgbd")
+    e.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto")
     e.add_argument("--json", action="store_true")
     e.set_defaults(func=run_e2e)
 
 
 def run_train(args) -> int:
     require("torch", "train")
-    from hwangmod.pose.train import Trainer
+    from hwangmod.pose.train import PRESETS, Trainer
 
-    if args.epochs < 1 or args.batch < 1 or args.phi < 0 or args.threads < 1:
+    preset = PRESETS.get(args.preset, {})
+    phi = args.phi if args.phi is not None else preset.get("phi", 0)
+    long_side = args.long_side if args.long_side is not None else preset.get("long_side")
+    val = args.val if args.val is not None else preset.get("val_fraction", 0.0)
+    if args.epochs < 1 or args.batch < 1 or phi < 0 or args.threads < 1:
         raise HwangmodError("need --epochs >= 1, --batch >= 1, --phi >= 0, --threads >= 1")
-    tr = Trainer(args.dataset, args.split, phi=args.phi, out=args.out, seed=args.seed, batch=args.batch,
-                 lr=args.lr, threads=args.threads)
+    if not 0 <= val < 1 or (long_side is not None and long_side < 32) or (args.workers or 0) < 0:
+        raise HwangmodError("need 0 <= --val < 1, --long-side >= 32, --workers >= 0")
+    tr = Trainer(args.dataset, args.split, phi=phi, out=args.out, seed=args.seed, batch=args.batch,
+                 lr=args.lr, threads=args.threads, input=args.input, device=args.device, workers=args.workers,
+                 long_side=long_side, val_fraction=val)
+    print(f"training on {tr.device} ({'mixed precision, ' if tr.amp else ''}{tr.workers} loader workers): "
+          f"{len(tr.ds)} images at {tr.size[0]}x{tr.size[1]}, input {args.input}"
+          + (f", {len(tr.val_ds)} held out" if tr.val_ds is not None else ""))
     if args.resume:
         tr.load(Path(args.out) / "last.pt")
     h = tr.fit(args.epochs, None if args.budget_min is None else args.budget_min * 60)
@@ -70,8 +94,19 @@ def run_train(args) -> int:
 def run_predict(args) -> int:
     require("torch", "train")
     from hwangmod.pose.predict import predict_split
+    from hwangmod.pose.train import resolve_device
 
-    r = predict_split(args.run, args.dataset, args.split, args.out, args.threads, args.min_score)
+    scenes = None
+    if args.held_out:
+        split_json = Path(args.run) / "split.json"
+        if not split_json.exists():
+            raise HwangmodError("no split.json (train with --val or --preset paper)", split_json)
+        scenes = set(json.loads(split_json.read_text())["val_scenes"])
+        if not scenes:
+            raise HwangmodError("the run held out no scenes (train with --val or --preset paper)", split_json)
+    fit = {"auto": None, "on": True, "off": False}[args.depth_fit]
+    r = predict_split(args.run, args.dataset, args.split, args.out, args.threads, args.min_score, depth_fit=fit,
+                      scenes=scenes, device=resolve_device(args.device))
     print(f"{r['detections']} detections in {r['images']} images ({r['fps']:.1f} FPS) -> {args.out}")
     return 0
 
@@ -84,6 +119,6 @@ def run_e2e(args) -> int:
     from hwangmod.pose.train import Trainer
 
     rep = harness(args.out, args.budget_min, args.seed, args.threads, args.scenes, args.engine, args.phi,
-                  trainer=Trainer, predict=predict_split)
+                  trainer=Trainer, predict=predict_split, input=args.input, device=args.device)
     print(json.dumps(rep, indent=1, default=float) if args.json else format_report(rep))
     return 0

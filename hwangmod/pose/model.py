@@ -11,6 +11,9 @@ side). Strides 8, 16, 32 feed a BiFPN (fast normalised fusion, top-down and bott
 * translation — sub-cell offset of the projected centre (2) and log depth (1), t from K (geometry.py);
 * rotation — axis-angle (3), then ``refine_steps`` refinement steps that see the features and the
   current rotation and add a correction, as EfficientPose's iterative rotation refinement.
+
+Input (``PoseConfig.input``): ``rgb`` — 3 channels in [0, 1]; ``rgbd`` — those plus depth in metres
+(0 where invalid) and a validity channel, the layout :func:`hwangmod.pose.inputs.network_input` builds.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from torch import nn
 from torch.nn import functional as F
 
 STRIDE = 8
+INPUT_CHANNELS = {"rgb": 3, "rgbd": 5}  # RGB; RGB + depth (m) + depth valid
 BASE_CHANNELS = (16, 24, 40, 80, 112)
 BASE_DEPTHS = (1, 2, 2, 2, 1)
 
@@ -32,6 +36,12 @@ class PoseConfig:
     phi: int = 0
     num_classes: int = 2
     refine_steps: int = 1
+    input: str = "rgb"  # "rgb" or "rgbd" (see the module docstring)
+    long_side: int | None = None  # input long side (px); None: 128 + 32 phi
+
+    @property
+    def in_channels(self) -> int:
+        return INPUT_CHANNELS[self.input]
 
     @property
     def width(self) -> float:
@@ -44,7 +54,7 @@ class PoseConfig:
     @property
     def resolution(self) -> int:
         """Input long side (px); the short side keeps the dataset's aspect ratio, rounded to 32."""
-        return 128 + 32 * self.phi
+        return self.long_side or 128 + 32 * self.phi
 
     @property
     def bifpn_channels(self) -> int:
@@ -84,7 +94,7 @@ class Backbone(nn.Module):
     def __init__(self, cfg: PoseConfig):
         super().__init__()
         chs = [_ch(c, cfg.width) for c in BASE_CHANNELS]
-        self.stem = nn.Sequential(nn.Conv2d(3, chs[0], 3, 2, 1, bias=False), nn.BatchNorm2d(chs[0]), nn.SiLU())
+        self.stem = nn.Sequential(nn.Conv2d(cfg.in_channels, chs[0], 3, 2, 1, bias=False), nn.BatchNorm2d(chs[0]), nn.SiLU())
         stages, cin = [], chs[0]
         for i, (c, d) in enumerate(zip(chs, BASE_DEPTHS)):
             n = max(1, int(math.ceil(d * cfg.depth)))
@@ -177,11 +187,12 @@ class EfficientPose(nn.Module):
             nn.init.zeros_(r[-1].bias)
 
     def forward(self, x) -> dict:
-        """x (B, 3, H, W) in [0, 1] -> per stride-8 cell: cls logits (B, C, h, w), box (B, 4, h, w) log-distances,
-        trans (B, 3, h, w) = [du, dv, log tz/1000], rot (B, 3, h, w) axis-angle."""
+        """x (B, 3 or 5, H, W): RGB in [0, 1] (+ depth m, valid) -> per stride-8 cell: cls logits (B, C, h, w),
+        box (B, 4, h, w) log-distances, trans (B, 3, h, w) = [du, dv, log tz/1000], rot (B, 3, h, w) axis-angle."""
         mean = x.new_tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
         std = x.new_tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
-        feats = self.backbone((x - mean) / std)
+        x = torch.cat([(x[:, :3] - mean) / std, x[:, 3:]], 1) if x.shape[1] > 3 else (x - mean) / std
+        feats = self.backbone(x)
         p = [lat(f) for lat, f in zip(self.lateral, feats)]
         for layer in self.bifpn:
             p = layer(*p)

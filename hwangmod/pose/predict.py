@@ -5,6 +5,11 @@ at each peak the centre pixel (cell centre + offset), depth exp(·)·1000 mm and
 (:func:`hwangmod.pose.geometry.translation_from_centre`), the axis-angle head gives R, the box head the
 amodal box. Coordinates come back in the caller's image (the network works on a resized copy with
 rescaled K: t is the same in both).
+
+Depth: an ``rgbd`` model reads the depth image as input channels (:mod:`hwangmod.pose.inputs`); with
+``depth_fit`` (default: on whenever a depth image is given) each t is then refitted from the depth image
+at full resolution — the visible surface plus the model's radius along the ray
+(:mod:`hwangmod.pose.depth_fit`). A split's depth is depth_noisy/ where it exists (the D435 model), else depth/.
 """
 
 from __future__ import annotations
@@ -21,7 +26,9 @@ from hwangmod.errors import require
 torch = require("torch", "train")
 
 from hwangmod.geometry import scale_intrinsics  # noqa: E402
+from hwangmod.pose.depth_fit import fit_translation  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
+from hwangmod.pose.inputs import network_input  # noqa: E402
 from hwangmod.pose.model import STRIDE, EfficientPose, PoseConfig  # noqa: E402
 from hwangmod.pose.train import load_checkpoint  # noqa: E402
 
@@ -63,7 +70,8 @@ def decode(out: dict, K_net: np.ndarray, min_score: float = 0.3, max_det: int = 
 class Predictor:
     """``Predictor(run_dir).predict(rgb, K) -> [Detection]`` — the Python API for one image."""
 
-    def __init__(self, run: str | Path, threads: int = 1, min_score: float = 0.3):
+    def __init__(self, run: str | Path, threads: int = 1, min_score: float = 0.3, depth_fit: bool | None = None,
+                 device: str = "cpu"):
         run = Path(run)
         path = run / "final.pt" if run.is_dir() else run
         if run.is_dir() and not path.exists():
@@ -73,43 +81,66 @@ class Predictor:
         self.cfg = PoseConfig(**ck["config"])
         self.size = tuple(ck["size"])
         self.class_obj_ids = list(ck.get("class_obj_ids", [1, 2]))  # older checkpoints: obj_id = index + 1
+        self.device = device
         self.model = EfficientPose(self.cfg)
         self.model.load_state_dict(ck["model"])
-        self.model.eval()
+        self.model.to(device).eval()
         self.min_score = min_score
+        self.depth_fit = depth_fit
+        self.pts = {int(o): np.asarray(v["pts"], float) for o, v in ck.get("models", {}).items()}
+
+    @property
+    def needs_depth(self) -> bool:
+        return self.cfg.input == "rgbd"
 
     @torch.no_grad()
-    def predict(self, rgb: np.ndarray, K) -> list[Detection]:
+    def predict(self, rgb: np.ndarray, K, depth: np.ndarray | None = None) -> list[Detection]:
+        """``rgb`` (H, W, 3) uint8, ``K`` its intrinsics, ``depth`` (H, W) mm (0 = invalid; rgbd models need
+        it, and it refits t unless ``depth_fit`` was set False)."""
         H0, W0 = rgb.shape[:2]
         W, H = self.size
         sx, sy = W / W0, H / H0
         im = cv2.resize(rgb, (W, H), interpolation=cv2.INTER_AREA) if (W, H) != (W0, H0) else rgb
-        x = torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1))).float()[None] / 255.0
-        dets = decode(self.model(x), scale_intrinsics(K, sx, sy), self.min_score, class_obj_ids=self.class_obj_ids)
+        d = None
+        if depth is not None and self.needs_depth:
+            d = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST) if (W, H) != (W0, H0) else depth
+        x = torch.from_numpy(network_input(im, d, self.cfg.input))[None].to(self.device)
+        dets = decode({k: v.float().cpu() for k, v in self.model(x).items()}, scale_intrinsics(K, sx, sy), self.min_score,
+                      class_obj_ids=self.class_obj_ids)
+        fit = depth is not None and self.depth_fit is not False
         out = []
         for o, s, b, R, t in dets:
             box = np.array([(b[0] + 0.5) / sx - 0.5, (b[1] + 0.5) / sy - 0.5, (b[2] + 0.5) / sx - 0.5, (b[3] + 0.5) / sy - 0.5])
+            if fit and o in self.pts:
+                t = fit_translation(depth, np.asarray(K, float), R, t, self.pts[o])[0]
             out.append(Detection(o, s, box, R, t))
         return out
 
 
 def predict_split(run, dataset, split: str, out_csv, threads: int = 1, min_score: float = 0.3,
-                  progress: bool = True) -> dict:
-    """Write BOP19 results for every image of a split; returns {images, detections, fps}."""
+                  progress: bool = True, depth_fit: bool | None = None, scenes=None, device: str = "cpu") -> dict:
+    """Write BOP19 results for every image of a split (or of ``scenes``); returns {images, detections, fps}.
+    ``depth_fit`` None: refit t from depth for rgbd models only; True: for any model (reads depth); False: never."""
     from hwangmod.bop import images, jsonio, layout
+    from hwangmod.data import depth_path
     from hwangmod.evaluate.results import save_results
 
-    pred = Predictor(run, threads, min_score)
+    pred = Predictor(run, threads, min_score, device=device)
+    pred.depth_fit = pred.needs_depth if depth_fit is None else depth_fit
+    read_depth = pred.needs_depth or pred.depth_fit
     dl = layout.DatasetLayout(dataset)
     dl.require_split(split)
     rows, n_img, t_net = [], 0, 0.0
     for sid in dl.scene_ids(split):
+        if scenes is not None and sid not in scenes:
+            continue
         sl = dl.scene(split, sid)
         cams = jsonio.load_scene_camera(sl.scene_camera)
         for im in sorted(cams):
             rgb = images.load_rgb(sl.find_rgb(im))
+            depth = images.load_depth(depth_path(sl, im), cams[im]["depth_scale"]) if read_depth else None
             t0 = time.perf_counter()
-            dets = pred.predict(rgb, cams[im]["cam_K"])
+            dets = pred.predict(rgb, cams[im]["cam_K"], depth)
             dt = time.perf_counter() - t0
             t_net += dt
             n_img += 1

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ torch = require("torch", "train")
 
 from hwangmod.pose.augment import augment_6d, augment_colour  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
+from hwangmod.pose.inputs import network_input  # noqa: E402
 from hwangmod.pose.losses import focal_heatmap_loss, smooth_l1, transformation_loss  # noqa: E402
 from hwangmod.pose.model import STRIDE, EfficientPose, PoseConfig, input_size  # noqa: E402
 
@@ -99,109 +101,202 @@ def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_vi
     return {"hm": hm, "inst": inst, "K": K}
 
 
+PRESETS = {  # ``hwangmod train --preset``: the paper's set-up (EfficientPose phi 0 at 512 px, 80/20 split, 6D aug)
+    "paper": {"phi": 0, "long_side": 512, "val_fraction": 0.2, "augment": True},
+}
+
+
+def resolve_device(device: str = "auto") -> str:
+    """``auto`` -> ``cuda`` when torch sees a GPU, else ``cpu``; ``cuda`` without one is an error."""
+    if device not in ("auto", "cpu", "cuda"):
+        raise HwangmodError(f"--device must be auto, cpu or cuda, got {device!r}")
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise HwangmodError("--device cuda, but torch sees no CUDA GPU (this torch build: "
+                            f"{torch.__version__}); use --device cpu or auto")
+    return device
+
+
+def held_out_scenes(scene_ids, fraction: float, seed: int) -> list[int]:
+    """The ``fraction`` of scenes (at least one when fraction > 0) held out for validation, seeded; by
+    scene, so the two views of a scene never fall on both sides."""
+    ids = sorted(int(s) for s in scene_ids)
+    if fraction <= 0 or len(ids) < 2:
+        return []
+    n = min(len(ids) - 1, max(1, int(round(fraction * len(ids)))))
+    return sorted(int(s) for s in np.random.default_rng([seed, 80_20]).choice(ids, n, replace=False))
+
+
+class _Samples(torch.utils.data.Dataset):
+    """(epoch, index) -> (network input, heatmap, instances, K): augmented and encoded, with a random
+    generator of its own per (seed, epoch, index), so any number of DataLoader workers gives the same batches."""
+
+    def __init__(self, tr: Trainer):
+        self.ds, self.size, self.mp, self.cfg = tr.ds, tr.size, tr.mp, tr.cfg
+        self.seed, self.augment, self.min_visib, self.classes = tr.seed, tr.augment, tr.min_visib, tr.classes
+        self.scale_range = (1.0, 1.0) if tr.cfg.input == "rgbd" else (0.85, 1.2)
+
+    def __len__(self) -> int:
+        return len(self.ds)
+
+    def __getitem__(self, key):
+        epoch, idx = key
+        rng = np.random.default_rng([self.seed, epoch, idx])
+        it = dict(self.ds[int(idx)])
+        depth = it.get("depth")
+        if self.augment:
+            img = it["image"]
+            if rng.random() < 0.5 and len(it["R"]):
+                a = augment_6d(img, it["K"], it["R"], it["t"], rng.uniform(-30, 30), rng.uniform(*self.scale_range),
+                               depth=depth)
+                img, it["R"], it["t"] = a[:3]
+                depth = a[4] if depth is not None else None
+            it["image"] = augment_colour(img, rng)
+        W, H = self.size
+        enc = encode(it, W, H, self.mp, self.cfg.num_classes, self.min_visib, self.classes)
+        return network_input(it["image"], depth, self.cfg.input), enc["hm"], enc["inst"], enc["K"]
+
+
+def _collate(samples):
+    x = torch.from_numpy(np.stack([s[0] for s in samples]))
+    hm = torch.from_numpy(np.stack([s[1] for s in samples]))
+    inst = [(b, e, s[3]) for b, s in enumerate(samples) for e in s[2]]
+    return x, hm, inst
+
+
 class Trainer:
+    """EfficientPose training on a BOP split. ``input``: rgb or rgbd (depth_noisy where the data has it);
+    ``device``: auto | cpu | cuda (CUDA adds mixed precision and ``workers`` DataLoader processes);
+    ``val_fraction``: scenes held out (by scene, seeded; listed in OUT/split.json) for a validation loss."""
+
     def __init__(self, dataset_root, split="train", phi=0, out="runs/pose", seed=0, batch=16, lr=2e-3,
-                 threads=1, min_visib=0.1, augment=True, progress=True):
+                 threads=1, min_visib=0.1, augment=True, progress=True, input="rgb", device="cpu", workers=None,
+                 long_side=None, val_fraction=0.0):
         from hwangmod.data import BopDataset
 
         torch.set_num_threads(max(1, int(threads)))
         self.out = Path(out)
-        self.cfg = PoseConfig(phi=phi)
-        probe = BopDataset(dataset_root, split)
+        self.device = resolve_device(device)
+        self.cfg = PoseConfig(phi=phi, input=input, long_side=long_side)
+        self.cfg.in_channels  # noqa: B018 -- rejects an unknown input early
+        depth = "auto" if input == "rgbd" else None
+        probe = BopDataset(dataset_root, split, depth=depth)
         W0, H0 = (int(x) for x in probe[0]["image"].shape[1::-1])
         self.size = input_size(self.cfg, W0, H0)
-        self.ds = BopDataset(dataset_root, split, size=self.size, cache=True)
+        all_scenes = sorted({sl.scene_id for sl, *_ in probe.items})
+        self.val_scenes = held_out_scenes(all_scenes, val_fraction, seed)
+        train_scenes = [s for s in all_scenes if s not in self.val_scenes]
+        self.ds = BopDataset(dataset_root, split, size=self.size, cache=True, depth=depth, scenes=set(train_scenes))
+        self.val_ds = (BopDataset(dataset_root, split, size=self.size, cache=True, depth=depth, scenes=set(self.val_scenes))
+                       if self.val_scenes else None)
         self.mp = ModelPoints.from_dataset(dataset_root)
         self.classes = dataset_classes(dataset_root)
         self.seed, self.batch, self.lr, self.min_visib = seed, batch, lr, min_visib
         self.augment, self.progress = augment, progress
+        self.workers = (min(4, max(1, (os.cpu_count() or 2) - 1)) if self.device == "cuda" else 0) if workers is None else workers
+        self.amp = self.device == "cuda"
+        self.amp_dtype = torch.bfloat16 if self.amp and torch.cuda.is_bf16_supported() else torch.float16
+        self.scaler = torch.amp.GradScaler("cuda", enabled=self.amp and self.amp_dtype == torch.float16)
         torch.manual_seed(seed)
-        self.model = EfficientPose(self.cfg)
+        self.model = EfficientPose(self.cfg).to(self.device)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=lr, weight_decay=1e-4)
         self.epoch, self.step, self.history = 0, 0, []
         self._elapsed = 0.0  # training seconds of earlier runs (resume with a budget)
+        self.out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(self.out / "split.json", json.dumps({"dataset": str(Path(dataset_root).resolve()), "split": split,
+                                                              "train_scenes": train_scenes, "val_scenes": self.val_scenes}))
 
     # ------------------------------------------------------------------ data
-    def _sample(self, idx: int, rng) -> dict:
-        it = dict(self.ds[idx])
-        if self.augment:
-            img = it["image"]
-            if rng.random() < 0.5 and len(it["R"]):
-                img, R, t, _ = augment_6d(img, it["K"], it["R"], it["t"], rng.uniform(-30, 30), rng.uniform(0.85, 1.2))
-                it.update(R=R, t=t)
-            it["image"] = augment_colour(img, rng)
-        return it
+    def _loader(self, ds, order, epoch: int, augment: bool = True):
+        samples = _Samples(self)
+        samples.ds, samples.augment = ds, self.augment and augment
+        keys = [(epoch, int(i)) for i in order]
+        batches = [keys[k:k + self.batch] for k in range(0, len(keys), self.batch)]
+        return torch.utils.data.DataLoader(samples, batch_sampler=batches, collate_fn=_collate,
+                                           num_workers=self.workers, pin_memory=self.device == "cuda")
 
-    def _batch(self, idxs, rng):
-        W, H = self.size
-        imgs, hms, inst = [], [], []
-        for b, k in enumerate(idxs):
-            it = self._sample(int(k), rng)
-            enc = encode(it, W, H, self.mp, self.cfg.num_classes, self.min_visib, self.classes)
-            imgs.append(it["image"])
-            hms.append(enc["hm"])
-            for e in enc["inst"]:
-                inst.append((b, e, enc["K"]))
-        x = torch.from_numpy(np.stack(imgs).transpose(0, 3, 1, 2).copy()).float() / 255.0
-        return x, torch.from_numpy(np.stack(hms)), inst
+    def _batch(self, idxs, epoch: int = 0):
+        """One batch (x, heatmaps, instances) of these dataset indices, in-process."""
+        return next(iter(self._loader(self.ds, idxs, epoch)))
 
     # ------------------------------------------------------------------ loss
     def loss(self, out: dict, hm, inst):
+        dev = hm.device
+        f32 = dict(dtype=torch.float32, device=dev)
+        out = {k: v.float() for k, v in out.items()}
         l_hm = focal_heatmap_loss(out["cls"], hm)
         if not inst:
             return l_hm, {"hm": l_hm.item(), "box": 0.0, "trans": 0.0, "pose": 0.0}
-        b = torch.tensor([i[0] for i in inst])
-        jj = torch.tensor([i[1]["cell"][0] for i in inst])
-        ii = torch.tensor([i[1]["cell"][1] for i in inst])
+        b = torch.tensor([i[0] for i in inst], device=dev)
+        jj = torch.tensor([i[1]["cell"][0] for i in inst], device=dev)
+        ii = torch.tensor([i[1]["cell"][1] for i in inst], device=dev)
         box_p = out["box"][b, :, jj, ii]
         tr_p = out["trans"][b, :, jj, ii]
         rot_p = out["rot"][b, :, jj, ii]
-        box_t = torch.tensor(np.array([i[1]["box"] for i in inst]), dtype=torch.float32)
-        off_t = torch.tensor([i[1]["off"] for i in inst], dtype=torch.float32)
-        logz_t = torch.tensor([i[1]["logz"] for i in inst], dtype=torch.float32)
+        box_t = torch.tensor(np.array([i[1]["box"] for i in inst]), **f32)
+        off_t = torch.tensor([i[1]["off"] for i in inst], **f32)
+        logz_t = torch.tensor([i[1]["logz"] for i in inst], **f32)
         l_box = smooth_l1(box_p, box_t)
         l_tr = smooth_l1(tr_p[:, :2], off_t) + smooth_l1(tr_p[:, 2], logz_t, beta=0.02)
-        K = torch.tensor(np.array([i[2] for i in inst]), dtype=torch.float32)
+        K = torch.tensor(np.array([i[2] for i in inst]), **f32)
         uv = torch.stack([(ii.float() + 0.5 + tr_p[:, 0]) * STRIDE, (jj.float() + 0.5 + tr_p[:, 1]) * STRIDE], 1)
         t_pred = translation_from_centre(uv, torch.exp(tr_p[:, 2]) * 1000.0, K)
         R_pred = axis_angle_to_matrix(rot_p)
         objs = [i[1]["obj"] for i in inst]
-        pts = torch.tensor(np.stack([self.mp.pts[o] for o in objs]), dtype=torch.float32)
-        sym = torch.tensor([self.mp.symmetric[o] for o in objs])
-        diam = torch.tensor([self.mp.diameter[o] for o in objs], dtype=torch.float32)
-        R_gt = torch.tensor(np.array([i[1]["R"] for i in inst]), dtype=torch.float32)
-        t_gt = torch.tensor(np.array([i[1]["t"] for i in inst]), dtype=torch.float32)
+        pts = torch.tensor(np.stack([self.mp.pts[o] for o in objs]), **f32)
+        sym = torch.tensor([self.mp.symmetric[o] for o in objs], device=dev)
+        diam = torch.tensor([self.mp.diameter[o] for o in objs], **f32)
+        R_gt = torch.tensor(np.array([i[1]["R"] for i in inst]), **f32)
+        t_gt = torch.tensor(np.array([i[1]["t"] for i in inst]), **f32)
         l_pose = (transformation_loss(R_pred, t_pred, R_gt, t_gt, pts, sym) / diam).mean()
         total = l_hm + l_box + 5.0 * l_tr + l_pose
         return total, {"hm": l_hm.item(), "box": l_box.item(), "trans": l_tr.item(), "pose": l_pose.item()}
 
+    def _forward(self, x):
+        with torch.autocast("cuda", dtype=self.amp_dtype, enabled=self.amp):
+            return self.model(x.to(self.device, non_blocking=True))
+
+    @torch.no_grad()
+    def validate(self) -> float | None:
+        """Mean loss over the held-out scenes (no augmentation; None without any)."""
+        if self.val_ds is None:
+            return None
+        self.model.eval()
+        tot, n = 0.0, 0
+        for x, hm, inst in self._loader(self.val_ds, range(len(self.val_ds)), 0, augment=False):
+            loss, _ = self.loss(self._forward(x), hm.to(self.device), inst)
+            tot, n = tot + loss.item(), n + 1
+        return tot / max(n, 1)
+
     # ------------------------------------------------------------------ loop
-    def fit(self, epochs: int, budget_s: float | None = None, log_every: int = 10, stop_after: int | None = None) -> list[dict]:
-        """Train up to ``epochs`` (the LR schedule spans them all); ``budget_s`` stops early (after the
-        running batch), ``stop_after`` after that many epochs in total (both leave a resumable last.pt)."""
+    def fit(self, epochs: int, budget_s: float | None = None, log_every: int = 10, stop_after: int | None = None,
+            max_steps: int | None = None) -> list[dict]:
+        """Train up to ``epochs`` (the LR schedule spans them all, or ``max_steps`` when given); ``budget_s``
+        stops early (after the running batch), ``stop_after`` after that many epochs in total, ``max_steps``
+        after that many steps (each leaves a resumable last.pt)."""
         n = len(self.ds)
         steps_per_epoch = max(1, math.ceil(n / self.batch))
-        total_steps = epochs * steps_per_epoch
+        total_steps = max_steps or epochs * steps_per_epoch
         t0 = time.perf_counter()
         seen = 0
         while self.epoch < epochs:
-            rng = np.random.default_rng([self.seed, self.epoch])
-            order = rng.permutation(n)
+            order = np.random.default_rng([self.seed, self.epoch]).permutation(n)
             self.model.train()
             agg = {}
-            for k in range(0, n, self.batch):
+            for x, hm, inst in self._loader(self.ds, order, self.epoch):
                 # cosine schedule over the planned steps, or over the time budget when one is given
                 frac = (time.perf_counter() - t0 + self._elapsed) / budget_s if budget_s else self.step / max(total_steps, 1)
                 lr = self.lr * 0.5 * (1 + math.cos(math.pi * min(frac, 1.0)))
                 for g in self.opt.param_groups:
                     g["lr"] = lr
-                x, hm, inst = self._batch(order[k:k + self.batch], rng)
-                out = self.model(x)
-                loss, parts = self.loss(out, hm, inst)
+                loss, parts = self.loss(self._forward(x), hm.to(self.device, non_blocking=True), inst)
                 self.opt.zero_grad()
-                loss.backward()
+                self.scaler.scale(loss).backward()
+                self.scaler.unscale_(self.opt)
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), 10.0)
-                self.opt.step()
+                self.scaler.step(self.opt)
+                self.scaler.update()
                 self.step += 1
                 seen += len(x)
                 for key, v in parts.items():
@@ -214,14 +309,19 @@ class Trainer:
                     left = (budget_s - el) if budget_s else ((total_steps - self.step) * self.batch / rate if rate else 0)
                     print(f"\repoch {self.epoch + 1}/{epochs} step {self.step}/{total_steps} loss {loss.item():.3f} "
                           f"{rate:.1f} img/s ETA {left / 60:.1f} min", end="", file=sys.stderr)
-                if budget_s is not None and el > budget_s:
+                if (budget_s is not None and el > budget_s) or (max_steps is not None and self.step >= max_steps):
                     break
             self.epoch += 1
             rec = {"epoch": self.epoch, "step": self.step, "seconds": time.perf_counter() - t0,
                    **{k: v / agg["n"] for k, v in agg.items() if k != "n"}}
+            val = self.validate()
+            if val is not None:
+                rec["val_loss"] = val
             self.history.append(rec)
             self.save(self.out / "last.pt")
             if budget_s is not None and time.perf_counter() - t0 > budget_s:
+                break
+            if max_steps is not None and self.step >= max_steps:
                 break
             if stop_after is not None and self.epoch >= stop_after:
                 return self.history

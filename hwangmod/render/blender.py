@@ -19,6 +19,7 @@ from hwangmod.errors import require
 from hwangmod.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
 from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render import materials, vegetation, world
+from hwangmod.render.device import select_device
 from hwangmod.render.exr import read_passes
 from hwangmod.scene.spec import SceneSpec, View
 
@@ -82,6 +83,8 @@ class BlenderRenderer:
         self._tmp = tempfile.TemporaryDirectory(prefix="hwangmod-exr-")
         self.label_pass = needs_label_pass(render_cfg)
         self.label_seconds = 0.0  # time spent in label renders so far (the runner reports it as a stage)
+        self._device_choice = render_cfg.get("device", "auto")  # after the first scene: the device found
+        self.device = ""
 
     def _settings(self, which: str) -> None:
         """Switch the built scene between the RGB render (the job's samples, filter, denoiser, bounces) and
@@ -105,7 +108,8 @@ class BlenderRenderer:
         sc = bpy.context.scene
         cfg = self.cfg
         sc.render.engine = "CYCLES"
-        sc.cycles.device = "CPU"
+        self.device = select_device(bpy, self._device_choice)  # preferences reset with the factory settings
+        self._device_choice = "cpu" if self.device == "CPU" else self.device.split()[0].lower()
         if cfg["denoiser"] == "oidn":
             sc.cycles.denoiser = "OPENIMAGEDENOISE"
         self._settings(RGB)
