@@ -111,6 +111,33 @@ def test_local_executor_two_workers(reference, tmp_path):
     assert logs == ["shard-0-of-2.log", "shard-1-of-2.log"]
 
 
+def test_workers_auto_plan_uses_every_core():
+    from hwangmod.farm.executors import plan_workers
+
+    for cores, want in ((1, (1, 1)), (2, (2, 1)), (4, (2, 2)), (8, (2, 4)), (16, (4, 4)), (64, (16, 4)), (6, (2, 3))):
+        w, t = plan_workers(cores)
+        assert (w, t) == want and w * t == cores  # never more threads than cores, none left idle
+    assert plan_workers()[0] >= 1
+
+
+def test_threads_override_reaches_every_shard_process(tmp_path):
+    job = _job(tmp_path, "thr")
+    a = JobArgs(str(job), threads=3)
+    argv = a.argv((1, 4))
+    assert argv[argv.index("--threads") + 1] == "3" and a.spec().render["threads"] == 3
+    assert "--threads" not in JobArgs(str(job)).argv((0, 2))
+
+
+@pytest.mark.slow  # subprocesses / a Dask cluster: 10-20 s
+def test_local_executor_workers_auto_matches_reference(reference, tmp_path, capsys):
+    ref_root, ref = reference
+    job = _job(tmp_path, "auto")
+    assert main(["render", str(job), "--no-progress", "--executor", "local", "--workers", "auto"]) == 0
+    cap = capsys.readouterr()
+    assert "--workers auto:" in cap.err and "peak memory" in cap.out
+    assert _files(tmp_path / "out-auto") == ref
+
+
 @pytest.mark.slow  # subprocesses / a Dask cluster: 10-20 s
 def test_dask_local_cluster_two_workers(reference, tmp_path):
     ref_root, ref = reference
@@ -155,6 +182,8 @@ def test_shard_auto_from_env_in_cli(reference, tmp_path, monkeypatch):
     (["--shard", "0/2", "--shard-count", "2"], {}, "--shard-count is only used with --shard auto"),
     (["--executor", "dask"], {}, "needs --scheduler"),
     (["--executor", "local", "--workers", "0"], {}, "--workers must be at least 1"),
+    (["--executor", "local", "--workers", "many"], {}, "--workers must be a whole number or 'auto'"),
+    (["--threads", "-1"], {}, "--threads must be 0 (all cores) or more"),
     (["--max-scenes", "0"], {}, "--max-scenes must be at least 1"),
 ])
 def test_bad_shard_values_one_line_exit_2(tmp_path, capsys, monkeypatch, argv, env, msg):

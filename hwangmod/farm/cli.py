@@ -6,6 +6,8 @@ light: the runner, the executors (and dask, inside the dask executor) load in th
 
 from __future__ import annotations
 
+import sys
+
 from hwangmod.bop.layout import CAMERA_JSON, MODEL_KINDS
 from hwangmod.errors import HwangmodError
 
@@ -30,7 +32,9 @@ def _add_render(sub) -> None:
     g.add_argument("--no-finalize", action="store_true", help="never rebuild the split files (default: when complete)")
     f.add_argument("--executor", choices=["inline", "local", "dask"], default="inline",
                    help="inline: this process; local: --workers shard processes; dask: tasks on --scheduler")
-    f.add_argument("--workers", type=int, default=2, help="local executor: shard processes (default 2)")
+    f.add_argument("--workers", default="2", help="local executor: shard processes (default 2), or 'auto': workers "
+                   "x Cycles threads from the core count (sets --threads too)")
+    p.add_argument("--threads", type=int, help="Cycles threads per process (overrides [render] threads; 0 = all cores)")
     f.add_argument("--restart-every", type=int, default=50, help="local executor: restart a worker every M scenes")
     f.add_argument("--scheduler", help="dask executor: scheduler address, e.g. tcp://10.0.0.5:8786")
     f.add_argument("--shards", type=int, help="dask executor: number of shard tasks (default 4 per worker thread)")
@@ -71,6 +75,7 @@ def add_parser(sub, commands=COMMANDS) -> None:
 def run_render(args) -> int:
     """Render (or only finalize) a job with the chosen executor; 1 when any scene failed."""
     from hwangmod.farm import executors
+    from hwangmod.farm.job import load_job
     from hwangmod.farm.runner import finalize_job, render_job
     from hwangmod.farm.shards import resolve_shard
 
@@ -81,18 +86,28 @@ def run_render(args) -> int:
         print(f"finalized {summary.out}/{summary.split} from {summary.scenes_skipped} complete scenes")
         return 0
     progress = not args.no_progress
-    ja = executors.JobArgs(args.job, args.out, args.scenes, args.seed)
+    ja = executors.JobArgs(args.job, args.out, args.scenes, args.seed, args.threads)
     if args.executor != "inline" and args.shard is not None:
         raise HwangmodError("--shard runs one shard in this process: use it with --executor inline")
     if args.executor == "local":
-        summary = executors.run_local(ja, args.workers, args.restart_every, progress=progress)
+        if args.workers == "auto":
+            workers, threads = executors.plan_workers()
+            ja.threads = threads if args.threads is None else args.threads
+            print(f"--workers auto: {workers} workers x {ja.threads} Cycles threads", file=sys.stderr)
+        else:
+            try:
+                workers = int(args.workers)
+            except ValueError:
+                raise HwangmodError(f"--workers must be a whole number or 'auto', got {args.workers!r}") from None
+        summary = executors.run_local(ja, workers, args.restart_every, progress=progress)
     elif args.executor == "dask":
         if not args.scheduler:
             raise HwangmodError("--executor dask needs --scheduler ADDRESS")
         summary = executors.run_dask(ja, args.scheduler, args.shards, progress=progress)
     else:
         shard = resolve_shard(args.shard, args.shard_count)
-        summary = render_job(args.job, out=args.out, scenes=args.scenes, seed=args.seed, progress=progress,
+        job = load_job(args.job, out=args.out, scenes=args.scenes, seed=args.seed, threads=args.threads)
+        summary = render_job(job, progress=progress,
                              shard=shard, max_scenes=args.max_scenes, finalize=False if args.no_finalize else "auto")
     print(summary.line())
     return 1 if summary.scenes_failed else 0

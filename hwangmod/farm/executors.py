@@ -19,10 +19,30 @@ from pathlib import Path
 
 from hwangmod.errors import HwangmodError, require
 from hwangmod.farm.job import JobSpec, load_job
-from hwangmod.farm.runner import RenderSummary, complete_scenes, finalize_job, state_dir
+from hwangmod.farm.runner import RenderSummary, complete_scenes, finalize_job, peak_rss_mib, state_dir
 from hwangmod.farm.shards import shard_scenes
 
 EXIT_BAD_INPUT = 2
+CYCLES_THREADS_PER_WORKER = 4  # on big CPUs: a few workers of 4 Cycles threads each (see plan_workers)
+
+
+def plan_workers(cores: int | None = None) -> tuple[int, int]:
+    """``--workers auto``: (workers, Cycles threads each) for this many cores (default: the CPUs this
+    process may use). Each worker also does serial work per scene (sampling, building the Blender scene,
+    annotating, PNG encoding), which a single Cycles process leaves the other cores idle during; several
+    workers overlap it. Up to 8 cores: one thread per worker on 2 cores, else two workers splitting the
+    cores; above: workers of 4 threads (measured on 2 cores in bench/farm.py; the rule above 8 cores is
+    Cycles' near-linear scaling to ~4 threads per process and the serial share per image, not measured here)."""
+    import os
+
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = max(1, int(cores))
+    if n <= 2:
+        return n, 1
+    if n <= 8:
+        return 2, n // 2
+    return n // CYCLES_THREADS_PER_WORKER, CYCLES_THREADS_PER_WORKER
 
 
 @dataclass
@@ -33,17 +53,19 @@ class JobArgs:
     out: str | None = None
     scenes: int | None = None
     seed: int | None = None
+    threads: int | None = None  # Cycles threads per shard process (overrides [render] threads)
 
     def argv(self, shard: tuple[int, int], max_scenes: int | None = None) -> list[str]:
         a = [sys.executable, "-m", "hwangmod", "render", str(self.job), "--shard", f"{shard[0]}/{shard[1]}",
              "--no-progress", "--no-finalize"]
-        for flag, v in (("--out", self.out), ("--scenes", self.scenes), ("--seed", self.seed), ("--max-scenes", max_scenes)):
+        for flag, v in (("--out", self.out), ("--scenes", self.scenes), ("--seed", self.seed), ("--threads", self.threads),
+                        ("--max-scenes", max_scenes)):
             if v is not None:
                 a += [flag, str(v)]
         return a
 
     def spec(self) -> JobSpec:
-        return load_job(self.job, out=self.out, scenes=self.scenes, seed=self.seed)
+        return load_job(self.job, out=self.out, scenes=self.scenes, seed=self.seed, threads=self.threads)
 
 
 def _bar(total, done, enabled, desc):
@@ -116,7 +138,9 @@ def run_local(args: JobArgs, workers: int, restart_every: int = 50, max_restarts
             p.hw_log.close()
         if bar is not None:
             bar.close()
-    return _finish(spec, before, t0)
+    summ = _finish(spec, before, t0)
+    summ.peak_rss_mib = peak_rss_mib("children")
+    return summ
 
 
 def _tail(path) -> str:

@@ -119,7 +119,7 @@ def _resolve(base: Path, p: str) -> str:
     return str(q if q.is_absolute() else (base / q).resolve())
 
 
-def load_job(path, out=None, scenes=None, seed=None) -> JobSpec:
+def load_job(path, out=None, scenes=None, seed=None, threads=None) -> JobSpec:
     path = Path(path)
     d = validate(load_toml(path), SCHEMA, path)
     base = path.parent
@@ -135,6 +135,10 @@ def load_job(path, out=None, scenes=None, seed=None) -> JobSpec:
         j["scenes"] = scenes
     if seed is not None:
         j["seed"] = seed
+    if threads is not None:
+        if threads < 0:
+            raise SpecError(f"--threads must be 0 (all cores) or more, got {threads}")
+        d["render"]["threads"] = threads
     if j["views"] > 1000:
         raise SpecError("a scene folder holds at most 1000 images", path, "job.views")
     if "_" in j["dataset"] or "-" in j["dataset"]:

@@ -62,6 +62,7 @@ class RenderSummary:
     images: int = 0
     seconds: float = 0.0
     finalized: bool = False
+    peak_rss_mib: float = 0.0  # the largest resident memory of one render process (this one, or a worker)
     device: str = ""  # the renderer's device (Cycles: "CPU", "OPTIX (NVIDIA H100 ...)", ...)
     stages: dict = field(default_factory=lambda: defaultdict(float))
 
@@ -70,6 +71,8 @@ class RenderSummary:
         s = (f"rendered {self.scenes_done} scenes ({self.images} images) in {self.seconds:.1f} s "
              f"({rate * 3600:.0f} images/h{', on ' + self.device if self.device else ''}), "
              f"skipped {self.scenes_skipped} complete")
+        if self.peak_rss_mib:
+            s += f", peak memory {self.peak_rss_mib:.0f} MiB per process"
         if self.scenes_failed:
             s += f", {self.scenes_failed} FAILED (hwangmod jobs status shows why)"
         return s + f" -> {self.out}/{self.split}" + ("" if self.finalized else " (not finalized: scenes remain)")
@@ -239,7 +242,16 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
         summ.finalized = True
         summ.stages["finalize"] += time.perf_counter() - t
     summ.seconds = time.perf_counter() - t_start
+    summ.peak_rss_mib = peak_rss_mib("self")
     return summ
+
+
+def peak_rss_mib(who: str = "self") -> float:
+    """Peak resident memory (MiB) of this process (``self``) or of the largest finished child (``children``)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_SELF if who == "self" else resource.RUSAGE_CHILDREN)
+    return r.ru_maxrss / 1024.0  # Linux reports KiB
 
 
 def finalize_job(job, out=None, scenes=None, seed=None) -> RenderSummary:
