@@ -190,6 +190,11 @@ def test_held_out_scenes_are_seeded_and_by_scene(ds, tmp_path):
     assert np.isfinite(h[0]["val_loss"])
 
 
+def test_unknown_input_is_refused(ds, tmp_path):
+    with pytest.raises(HwangmodError, match="--input must be one of rgb, rgbd"):
+        Trainer(ds, "train_pbr", out=tmp_path / "x", input="lidar")
+
+
 def test_device_choice():
     assert resolve_device("cpu") == "cpu"
     assert resolve_device("auto") == ("cuda" if torch.cuda.is_available() else "cpu")

@@ -39,6 +39,10 @@ class PoseConfig:
     input: str = "rgb"  # "rgb" or "rgbd" (see the module docstring)
     long_side: int | None = None  # input long side (px); None: 128 + 32 phi
 
+    def __post_init__(self):
+        if self.input not in INPUT_CHANNELS:
+            raise ValueError(f"input must be one of {', '.join(INPUT_CHANNELS)}, got {self.input!r}")
+
     @property
     def in_channels(self) -> int:
         return INPUT_CHANNELS[self.input]

@@ -37,7 +37,7 @@ from hwangmod.pose.augment import augment_6d, augment_colour  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
 from hwangmod.pose.inputs import network_input  # noqa: E402
 from hwangmod.pose.losses import focal_heatmap_loss, smooth_l1, transformation_loss  # noqa: E402
-from hwangmod.pose.model import STRIDE, EfficientPose, PoseConfig, input_size  # noqa: E402
+from hwangmod.pose.model import INPUT_CHANNELS, STRIDE, EfficientPose, PoseConfig, input_size  # noqa: E402
 
 LOSS_POINTS = 128
 
@@ -178,8 +178,9 @@ class Trainer:
         torch.set_num_threads(max(1, int(threads)))
         self.out = Path(out)
         self.device = resolve_device(device)
+        if input not in INPUT_CHANNELS:
+            raise HwangmodError(f"--input must be one of {', '.join(INPUT_CHANNELS)}, got {input!r}")
         self.cfg = PoseConfig(phi=phi, input=input, long_side=long_side)
-        self.cfg.in_channels  # noqa: B018 -- rejects an unknown input early
         depth = "auto" if input == "rgbd" else None
         probe = BopDataset(dataset_root, split, depth=depth)
         W0, H0 = (int(x) for x in probe[0]["image"].shape[1::-1])
