@@ -67,12 +67,19 @@ def test_depth_fit_recovers_the_centre_from_an_analytic_surface(R_deg, t):
     depth = ellipsoid_depth(R, t)
     pts = ellipsoid_points()
     d0 = t / np.linalg.norm(t)
-    for scale in (0.95, 1.04):  # the network's length wrong by 5 %, its direction right
-        t1, used = fit_translation(depth, K, R, t * scale, pts)
+    side = np.cross(d0, [0.0, 1.0, 0.0])
+    side *= 3.0 / np.linalg.norm(side)
+    for scale in (0.95, 1.04):  # the network's length wrong by 5 % (~20 mm)
+        t1, used = fit_translation(depth, K, R, t * scale, pts, lateral=False)
         assert used
-        # exact for a sphere; for this ellipsoid the radius along the ray is a local mean: within 1.5 mm
+        # along the ray only: exact for a sphere; for this ellipsoid the radius along the ray is a local
+        # mean: within 1.5 mm; the direction is kept
         assert np.linalg.norm(t1 - t) < 1.5, (np.linalg.norm(t1 - t), np.linalg.norm(t * scale - t))
-        assert np.allclose(t1 / np.linalg.norm(t1), d0)  # the direction is kept
+        assert np.allclose(t1 / np.linalg.norm(t1), d0)
+        # and the direction 3 mm off as well (about a pixel): the 3D sphere fit takes out most of both
+        # (a sphere fitted to this oblate surface: within 2 mm of the centre, from ~20 mm)
+        t2, used = fit_translation(depth, K, R, t * scale + side, pts)
+        assert used and np.linalg.norm(t2 - t) < 2.0, np.linalg.norm(t2 - t)
 
 
 def test_depth_fit_is_exact_for_a_sphere_and_survives_noise_holes_and_a_leaf():
@@ -80,8 +87,8 @@ def test_depth_fit_is_exact_for_a_sphere_and_survives_noise_holes_and_a_leaf():
     R, t = np.eye(3), np.array([20.0, 10.0, 450.0])
     depth = ellipsoid_depth(R, t, sphere)
     pts = ellipsoid_points(sphere)
-    t1, used = fit_translation(depth, K, R, t * 1.05, pts)
-    assert used and np.linalg.norm(t1 - t) < 1e-6
+    t1, used = fit_translation(depth, K, R, t * 1.05 + [4.0, -2.0, 0.0], pts)
+    assert used and np.linalg.norm(t1 - t) < 1e-6  # length and direction both exact for a sphere
     noisy = realsense_d435(depth, K[0, 0], np.random.default_rng(0))
     assert (noisy == 0).any() and (noisy[depth > 0] != depth[depth > 0]).any()
     t2, used = fit_translation(noisy, K, R, t * 1.05, pts)

@@ -5,21 +5,26 @@ from RGB alone (depth from apparent size). With a depth image the length follows
 d0 through the predicted centre pixel, the model's radius r along that ray (from the model points under
 the predicted rotation: the surface seen from the camera), and the visible pixels near the centre. For
 each pixel p_i (back-projected, planar depth, mm) on a sphere of radius r about c = s · d0, solving
-|p_i − s d0| = r on the far side gives s_i = p_i·d0 + sqrt(r² − ℓ_i²) (ℓ_i: p_i's distance from the ray);
-s is the median of the s_i, so leaves in front of part of the fruit do not move it. t = s · d0.
+|p_i − s d0| = r on the far side gives s_i = p_i·d0 + sqrt(r² − ℓ_i²) (ℓ_i: p_i's distance from the ray).
+Pixels of the fruit agree on s; a leaf in front or the background behind give other values. So s is the
+median of the densest ``CLUSTER_MM``-wide run of s_i within ``GATE`` of the network's |t| (a leaf over
+part of the window does not move it). The window is ``WINDOW`` of the fruit's apparent disc.
+t = s · d0. Then (``lateral``) the agreeing pixels fix the centre in 3D as well: Gauss-Newton for the
+centre c of the sphere of radius r through them, from s · d0 (5 steps; kept unless it moves more than r / 2),
+which corrects the network's direction too (a pixel of direction error is ~2.6 mm at 40 cm here).
 
-The fit keeps the network's t when too few valid pixels fall in the window (holes, a leaf over the
-centre) or s moves further than ``max_change`` of |t|. Units: mm; OpenCV camera frame; K of the depth
-image (the caller passes both at the same size).
+The fit keeps the network's t when no run of at least ``MIN_PIXELS`` pixels agrees (holes, the fruit
+hidden). Units: mm; OpenCV camera frame; K of the depth image (the caller passes both at the same size).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-WINDOW = 0.6  # window radius, as a fraction of the fruit's apparent radius (px)
+WINDOW = 0.95  # window radius, as a fraction of the fruit's apparent radius (px)
 MIN_PIXELS = 6
-MAX_CHANGE = 0.25  # largest accepted |s - |t0|| / |t0|
+GATE = (30.0, 0.08)  # s_i within max(30 mm, 8 % of |t0|) of the network's |t0| are candidates
+CLUSTER_MM = 10.0  # width of the run of agreeing s_i
 ANGLE_DEG = 20.0  # model points within this angle of the ray give its radius
 
 
@@ -35,21 +40,55 @@ def radius_along(pts: np.ndarray, direction: np.ndarray, angle_deg: float = ANGL
     return float(n[near].mean())
 
 
+def _length(p: np.ndarray, d0: np.ndarray, r: float, s0: float, min_pixels: int):
+    """The ray length s from back-projected pixels ``p`` (N, 3) on the sphere of radius ``r`` and the
+    pixels that agree on it (inliers, (M, 3)), or None."""
+    along = p @ d0
+    lat2 = np.maximum((p * p).sum(1) - along**2, 0.0)
+    ok = lat2 < r * r
+    si = along[ok] + np.sqrt(r * r - lat2[ok])
+    gate = np.abs(si - s0) <= max(GATE[0], GATE[1] * s0)
+    si, p = si[gate], p[ok][gate]
+    if len(si) < min_pixels:
+        return None
+    order = np.argsort(si)
+    si, p = si[order], p[order]
+    end = np.searchsorted(si, si + CLUSTER_MM, side="right")
+    k = int(np.argmax(end - np.arange(len(si))))
+    if end[k] - k < min_pixels:
+        return None
+    return float(np.median(si[k:end[k]])), p[k:end[k]]
+
+
+def _centre(p: np.ndarray, c: np.ndarray, r: float, iters: int = 5) -> np.ndarray:
+    """Gauss-Newton for the centre c of a sphere of radius r through the points p (N, 3)."""
+    for _ in range(iters):
+        v = p - c
+        n = np.linalg.norm(v, axis=1)
+        J = -v / n[:, None]
+        e = n - r
+        A = J.T @ J
+        if np.linalg.cond(A) > 1e6:
+            break
+        c = c - np.linalg.solve(A, J.T @ e)
+    return c
+
+
 def fit_translation(depth_mm: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, pts: np.ndarray,
-                    window: float = WINDOW, min_pixels: int = MIN_PIXELS, max_change: float = MAX_CHANGE):
+                    window: float = WINDOW, min_pixels: int = MIN_PIXELS, lateral: bool = True):
     """-> (t' (3,) mm, used: bool). ``depth_mm`` (H, W) with 0 = invalid, ``K`` its intrinsics, ``R``/``t``
     the network's pose (model -> camera), ``pts`` (P, 3) model surface points in mm."""
     t = np.asarray(t, float)
     K = np.asarray(K, float)
-    Kinv = np.linalg.inv(K)
     s0 = float(np.linalg.norm(t))
     if t[2] <= 0 or s0 == 0:
         return t, False
     d0 = t / s0
     r = radius_along(pts, np.asarray(R, float).T @ -d0)
     u0, v0 = (K @ t)[:2] / t[2]
-    rho = max(1.5, window * K[0, 0] * r / t[2])  # window radius in px
     H, W = depth_mm.shape
+    Kinv = np.linalg.inv(K)
+    rho = max(1.5, window * K[0, 0] * r / t[2])  # window radius in px
     x0, x1 = int(max(0, np.floor(u0 - rho))), int(min(W - 1, np.ceil(u0 + rho)))
     y0, y1 = int(max(0, np.floor(v0 - rho))), int(min(H - 1, np.ceil(v0 + rho)))
     if x1 < x0 or y1 < y0:
@@ -60,13 +99,11 @@ def fit_translation(depth_mm: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.nd
     if keep.sum() < min_pixels:
         return t, False
     rays = np.stack([xs[keep], ys[keep], np.ones(keep.sum())], 1) @ Kinv.T  # z = 1
-    p = rays * D[keep][:, None]
-    along = p @ d0
-    lat2 = np.maximum((p * p).sum(1) - along**2, 0.0)
-    ok = lat2 < r * r
-    if ok.sum() < min_pixels:
+    fit = _length(rays * D[keep][:, None], d0, r, s0, min_pixels)
+    if fit is None:
         return t, False
-    s = float(np.median(along[ok] + np.sqrt(r * r - lat2[ok])))
-    if abs(s - s0) > max_change * s0:
-        return t, False
-    return s * d0, True
+    c = fit[0] * d0
+    if lateral:
+        c2 = _centre(fit[1], c, r)
+        c = c2 if np.linalg.norm(c2 - c) < 0.5 * r else c
+    return c, True
