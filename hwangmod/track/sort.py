@@ -17,12 +17,14 @@ fruit the robot approaches at constant speed (an exponential average would repor
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from hwangmod.boxes import iou_matrix
+from hwangmod.boxes import _TINY, iou_matrix
+from hwangmod.errors import HwangmodError
 
 # filterpy's matrices as SORT sets them. F couples (u, u̇), (v, v̇), (s, ṡ); H observes u, v, s, r; P0, Q, R
 # are diagonal. So P stays block-diagonal: a 2x2 block for (u, u̇), the same for (v, v̇) (identical noise,
@@ -101,11 +103,18 @@ def _predict_map():
 _A, _B = _predict_map()
 
 
+KERNELS = ("auto", "c", "numpy")
+
+
 class Sort:
-    """``Sort(max_age=1, min_hits=3, iou_threshold=0.3).update(boxes, scores, classes, t) -> Tracks``."""
+    """``Sort(max_age=1, min_hits=3, iou_threshold=0.3).update(boxes, scores, classes, t) -> Tracks``.
+
+    ``kernel``: "numpy" (pure numpy), "c" (the compiled frame of :mod:`hwangmod.track.kernel`; an error
+    where it cannot be built) or "auto" (the default, or ``$HWANGMOD_SORT_KERNEL``: compiled where it
+    builds, numpy otherwise). Every path gives the same tracks and ids."""
 
     def __init__(self, max_age: int = 1, min_hits: int = 3, iou_threshold: float = 0.3, t_alpha: float = 0.5,
-                 t_beta: float = 0.1):
+                 t_beta: float = 0.1, kernel: str | None = None):
         self.max_age, self.min_hits, self.iou_threshold = max_age, min_hits, iou_threshold
         self.t_alpha, self.t_beta = t_alpha, t_beta
         self.frame_count = 0
@@ -114,6 +123,18 @@ class Sort:
         # (the rate of r is never excited: pb = pc = 0); translation t (mm) and its rate per frame; score
         self.st = np.zeros((0, N_COLS))
         self.iv = np.zeros((0, 6), np.int64)
+        self._run = None
+        self.kernel = kernel or os.environ.get("HWANGMOD_SORT_KERNEL") or "auto"
+        if self.kernel not in KERNELS:
+            raise HwangmodError(f"Sort: kernel {self.kernel!r} is none of {', '.join(KERNELS)}")
+        if self.kernel != "numpy":
+            from hwangmod.track import kernel as ck
+
+            fn = ck.load()
+            if fn is not None:
+                self._run = ck.KernelRunner(fn, N_COLS, (iou_threshold, t_alpha, t_beta, _TINY, P0_POS, P0_VEL))
+            elif self.kernel == "c":
+                raise HwangmodError(f"Sort: kernel 'c' unavailable: {ck.status()}")
 
     def __len__(self):
         return len(self.st)
@@ -150,8 +171,19 @@ class Sort:
         return x_to_bbox(st)
 
     def update(self, boxes, scores=None, classes=None, t=None) -> Tracks:
-        boxes = np.asarray(boxes, float).reshape(-1, 4)
+        """One frame: ``boxes`` (N, 4) [x1, y1, x2, y2] px (an empty array or list for no detection),
+        optional ``scores`` (N,), ``classes`` (N,) obj_id, ``t`` (N, 3) mm. Other shapes raise
+        :class:`TrackInputError` naming the shape."""
+        boxes = np.asarray(boxes, float)
+        if boxes.ndim != 2 or boxes.shape[1] != 4:
+            boxes = _empty_or_raise(boxes, "boxes", "(N, 4) [x1, y1, x2, y2]")
+        n = len(boxes)
+        for name, v, shape in (("scores", scores, (n,)), ("classes", classes, (n,)), ("t", t, (n, 3))):
+            if v is not None and np.shape(v) != shape and not (n == 0 and np.size(v) == 0):
+                raise TrackInputError(f"Sort.update: {name} has shape {np.shape(v)}, expected {shape} for {n} boxes")
         self.frame_count += 1
+        if self._run is not None:
+            return self._update_compiled(boxes, scores, classes, t)
         with np.errstate(invalid="ignore", divide="ignore"):
             pred = self.predict()
             ok = ~np.isnan(pred).any(axis=1)
@@ -176,6 +208,13 @@ class Sort:
         if not alive.all():
             self._keep(alive)
         return res
+
+    def _update_compiled(self, boxes, scores, classes, t) -> Tracks:
+        run = self._run
+        rows, self._next_id = run.step(boxes, scores, classes, t, self.frame_count, self.min_hits, self.max_age,
+                                       self._next_id, linear_sum_assignment)
+        self.st, self.iv = run.st[:run.n], run.iv[:run.n]
+        return Tracks(rows[:, :4], rows[:, 4].astype(np.int64), rows[:, 6].astype(np.int64), rows[:, 7:10], rows[:, 5])
 
     def _update_matched(self, ti, di, boxes, scores, classes, t):
         """Kalman update of tracks ti with detections di: filterpy's Joseph form (I − K H) P (I − K H)ᵀ + K R Kᵀ
@@ -258,5 +297,17 @@ def associate_fast(dets: np.ndarray, trks: np.ndarray, iou_threshold: float):
     return m, (np.flatnonzero(~assigned) if not len(dropped) else np.concatenate([np.flatnonzero(~assigned), dropped]))
 
 
+class TrackInputError(HwangmodError, ValueError):
+    """Detections of the wrong shape (a ValueError for library users, one line for the CLI)."""
+
+
+def _empty_or_raise(a: np.ndarray, name: str, want: str) -> np.ndarray:
+    """An empty array of any shape is "no detection"; any other shape than ``want`` is an error."""
+    if a.size == 0:
+        return _EMPTY_B
+    raise TrackInputError(f"Sort.update: {name} has shape {a.shape}, expected {want}")
+
+
+_EMPTY_B = np.empty((0, 4))
 _EMPTY_M = np.empty((0, 2), int)
 _EMPTY_I = np.empty(0, int)
