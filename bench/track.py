@@ -1,17 +1,23 @@
-"""Benchmark: SORT frames/s with 10 and 50 objects per frame on one core, vectorised vs the published code.
+"""Benchmark: SORT frames/s on MOT15-like sequences on one core, hwangmod against the published code.
 
-Candidate: :class:`hwangmod.track.sort.Sort` (all tracks in arrays). Reference:
-:class:`hwangmod.track.reference.ReferenceSort`, upstream SORT (abewley/sort) as published: one
-filterpy-style Kalman object per track and upstream's vectorised ``iou_batch``. With ``--filterpy DIR``
-(a folder holding the filterpy package, e.g. ``pip install --no-deps --target DIR filterpy``) the reference
-also runs with filterpy's own KalmanFilter objects, i.e. exactly upstream's code path.
-Both run the SAME frames with the SAME number of repeats, interleaved (candidate, reference, candidate, ...)
-in one process; the first repeat checks that they give the same tracks. Every rate is reported as
-min / median / max over the repeats, none as best-of-N; the speed-up is the ratio of the medians, with the
-range of per-repeat ratios.
-Sequences: objects moving at constant velocity with 1 px box noise and 2 % missed detections.
-Also the harvest planner per frame, and peak memory of a 10,000-frame sequence.
-Run: .venv/bin/python bench/track.py [--frames 3000] [--repeats 5] [--filterpy DIR]
+Sequences: :func:`hwangmod.track.synthetic.mot15_like`, 11 sequences with MOT15's train frame counts (5,500
+frames), 5-30 detections per frame (people entering and leaving, missed detections, false positives),
+generated deterministically (no MOT data is read or downloaded).
+
+Trackers, each given a fresh instance per sequence as the published ``sort.py`` main loop does:
+- ``hwangmod compiled``: :class:`hwangmod.track.sort.Sort` with ``kernel="c"`` (the compiled frame);
+- ``hwangmod numpy``: the same class, ``kernel="numpy"`` (the pure-numpy path);
+- ``sort_compat``: the drop-in :class:`hwangmod.track.sort_compat.Sort`, fed the (N, 5) detections;
+- ``published``: :class:`hwangmod.track.reference.ReferenceSort`, abewley/sort's ``Sort`` operation for
+  operation with filterpy 1.4.5's ``KalmanFilter`` arithmetic and book-keeping (filterpy is not installed);
+- ``published, lean filter``: the same without filterpy's copies (the faster, earlier baseline);
+- with ``--filterpy DIR`` (a folder holding the filterpy package) also filterpy's own objects.
+All run the SAME frames for the SAME number of repeats, interleaved in one process pinned to one CPU
+(``sched_setaffinity``, ``OMP_NUM_THREADS=1``). The first repeat checks that every tracker gives the
+published code's tracks (ids exactly, boxes to 1e-9) and that the compiled and numpy paths agree bit for
+bit. Rates are min / median / max over the repeats; a speed-up is the ratio of the medians, with the range
+of the per-repeat ratios. ``--profile`` prints where the numpy path spends its time.
+Run: .venv/bin/python bench/track.py [--repeats 5] [--filterpy DIR] [--profile]
 """
 
 from __future__ import annotations
@@ -31,86 +37,117 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report, spread  # noqa: E402
 
-
-def sequence(n_obj, frames, seed):
-    """Detections (frames of (N, 4) [x1, y1, x2, y2] px) of n_obj boxes at constant velocity."""
-    rng = np.random.default_rng(seed)
-    c = rng.uniform(50, 550, (n_obj, 2))
-    v = rng.normal(0, 3, (n_obj, 2))
-    wh = rng.uniform(20, 60, (n_obj, 2))
-    out = []
-    for _ in range(frames):
-        c += v
-        b = np.hstack([c - wh / 2, c + wh / 2]) + rng.normal(0, 1.0, (n_obj, 4))
-        out.append(b[rng.random(n_obj) > 0.02])
-    return out
+PUBLISHED = "published"
 
 
-def run_once(tracker, seq, keep=False):
-    """-> (frames/s, per-frame outputs as (ids, boxes) if keep)."""
-    outs = []
-    t0 = time.perf_counter()
-    for d in seq:
-        r = tracker.update(d)
-        if keep:
-            outs.append(r)
-    return len(seq) / (time.perf_counter() - t0), outs
+def run_once(make, seqs, boxes_only: bool, keep=False):
+    """-> (frames/s over every sequence, per-frame outputs as (ids, boxes) if keep)."""
+    outs, frames, t = [], 0, 0.0
+    for dets in seqs.values():
+        tr = make()
+        if boxes_only:
+            dets = [d[:, :4] for d in dets]
+        t0 = time.perf_counter()
+        for d in dets:
+            r = tr.update(d)
+            if keep:
+                outs.append((r.ids, r.boxes) if hasattr(r, "ids") else (r[:, 4].astype(int), r[:, :4]))
+        t += time.perf_counter() - t0
+        frames += len(dets)
+    return frames / t, outs
 
 
-def _same_tracks(cand, ref):
-    for a, b in zip(cand, ref):
-        if not (np.array_equal(a.ids, b[:, 4].astype(int)) and np.allclose(a.boxes, b[:, :4], rtol=1e-9, atol=1e-6)):
+def same_tracks(a, b, exact=False) -> bool:
+    for (ia, ba), (ib, bb) in zip(a, b, strict=True):
+        if not np.array_equal(ia, ib):
+            return False
+        if not (np.array_equal(ba, bb) if exact else np.allclose(ba, bb, rtol=1e-9, atol=1e-6)):
             return False
     return True
 
 
-def compare(makers: dict, seq, repeats: int) -> dict:
-    """Interleaved repeats of every tracker on the same frames -> {name: [fps per repeat]}."""
-    rates = {k: [] for k in makers}
+def compare(trackers: dict, seqs, repeats: int) -> dict:
+    """Interleaved repeats of every tracker on the same frames -> {name: [frames/s per repeat]}."""
+    rates = {k: [] for k in trackers}
     first = {}
     for rep in range(repeats):
-        for name, make in makers.items():
-            fps, outs = run_once(make(), seq, keep=rep == 0)
+        for name, (make, boxes_only) in trackers.items():
+            fps, outs = run_once(make, seqs, boxes_only, keep=rep == 0)
             rates[name].append(fps)
             if rep == 0:
                 first[name] = outs
-    cand = first.pop("vectorised")
-    for name, outs in first.items():
-        if not _same_tracks(cand, outs):
-            sys.exit(f"bench/track.py: {name} gave other tracks than the vectorised Sort")
+        if rep == 0:
+            for name, outs in first.items():
+                if name != PUBLISHED and not same_tracks(outs, first[PUBLISHED]):
+                    sys.exit(f"bench/track.py: {name} gave other tracks than the published code")
+            if "hwangmod compiled" in first and not same_tracks(first["hwangmod compiled"], first["hwangmod numpy"], exact=True):
+                sys.exit("bench/track.py: the compiled and numpy paths differ")
+            first.clear()
+        print(f"repeat {rep + 1}/{repeats}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in rates.items()), flush=True)
     return rates
+
+
+def profile_numpy(seqs) -> None:
+    import cProfile
+    import pstats
+
+    from hwangmod.track.sort import Sort
+
+    def go():
+        for dets in seqs.values():
+            tr = Sort(kernel="numpy")
+            for d in dets:
+                tr.update(d[:, :4])
+
+    prof = cProfile.Profile()
+    prof.runcall(go)
+    pstats.Stats(prof).sort_stats("tottime").print_stats(12)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=3000, help="frames with 10 objects (a third of it with 50)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--filterpy", default="", help="folder holding the filterpy package (optional)")
+    ap.add_argument("--profile", action="store_true", help="print the numpy path's profile")
     a = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    from hwangmod.track import kernel, sort_compat
     from hwangmod.track.harvest import HarvestPlanner
-    from hwangmod.track.reference import ReferenceSort
+    from hwangmod.track.reference import LeanKalmanFilter, ReferenceSort
     from hwangmod.track.sort import Sort
+    from hwangmod.track.synthetic import mot15_like
 
-    makers = {"vectorised": Sort, "reference": ReferenceSort}
+    def compat():
+        sort_compat.KalmanBoxTracker.count = 0  # ids from 1 per sequence, as ReferenceSort numbers them
+        return sort_compat.Sort()
+
+    trackers = {PUBLISHED: (ReferenceSort, False),
+                "published, lean filter": (lambda: ReferenceSort(kalman=LeanKalmanFilter), False)}
     if a.filterpy:
         sys.path.insert(0, a.filterpy)
         from filterpy.kalman import KalmanFilter as FilterpyKF
 
-        makers["reference_filterpy"] = lambda: ReferenceSort(kalman=FilterpyKF)
+        trackers["published, filterpy objects"] = (lambda: ReferenceSort(kalman=FilterpyKF), False)
+    if kernel.load() is not None:
+        trackers["hwangmod compiled"] = (lambda: Sort(kernel="c"), True)
+    trackers["hwangmod numpy"] = (lambda: Sort(kernel="numpy"), True)
+    trackers["sort_compat"] = (compat, False)
+    seqs = mot15_like()
+    n_frames = sum(len(v) for v in seqs.values())
+    n_dets = [len(d) for v in seqs.values() for d in v]
+    print(f"{len(seqs)} MOT15-like sequences, {n_frames} frames, {min(n_dets)}-{max(n_dets)} detections per frame "
+          f"(mean {np.mean(n_dets):.1f}); kernel: {kernel.status()}", flush=True)
+    rates = compare(trackers, seqs, a.repeats)
+    base = rates[PUBLISHED]
     rows = []
-    raw = {}
-    for n in (10, 50):
-        seq = sequence(n, a.frames if n == 10 else a.frames // 3, seed=n)
-        rates = compare(makers, seq, a.repeats)
-        raw[n] = rates
-        v = rates["vectorised"]
-        for name, r in rates.items():
-            s = spread(r)
-            ratios = [x / y for x, y in zip(v, r)]
-            rows.append({"what": f"Sort.update, {n} objects/frame", "tracker": name, "frames": len(seq),
-                         "repeats": s["runs"], "min_fps": s["min"], "median_fps": s["median"], "max_fps": s["max"],
-                         "speedup_of_medians": statistics.median(v) / s["median"],
-                         "speedup_range": f"{min(ratios):.2f}-{max(ratios):.2f}"})
+    for name, r in rates.items():
+        s = spread(r)
+        ratios = [x / y for x, y in zip(r, base)]
+        rows.append({"what": f"update, MOT15-like ({n_frames} frames)", "tracker": name, "repeats": s["runs"],
+                     "min_fps": s["min"], "median_fps": s["median"], "max_fps": s["max"],
+                     "speedup_vs_published": s["median"] / statistics.median(base),
+                     "speedup_range": f"{min(ratios):.1f}-{max(ratios):.1f}"})
     planner = HarvestPlanner()
     rng = np.random.default_rng(0)
     cls, tt = rng.integers(1, 3, 10), rng.uniform(100, 900, (10, 3))
@@ -121,18 +158,24 @@ def main() -> None:
             planner.step(cls, tt)
         hp.append(20000 / (time.perf_counter() - t0))
     s = spread(hp)
-    rows.append({"what": "HarvestPlanner.step, 10 fruit", "tracker": "-", "frames": 20000, "repeats": s["runs"],
-                 "min_fps": s["min"], "median_fps": s["median"], "max_fps": s["max"], "speedup_of_medians": "",
-                 "speedup_range": ""})
-    seq = sequence(10, 10000, seed=1)
-    tracemalloc.start()
-    tr = Sort()
-    for d in seq:
-        tr.update(d)
-    peak = tracemalloc.get_traced_memory()[1] / 2**20
-    tracemalloc.stop()
-    print(f"peak traced memory, 10,000 frames x 10 objects: {peak:.3f} MB")
-    report("track", rows, meta={"peak_traced_mb_10000_frames_10_objects": peak, "fps_per_repeat": raw})
+    rows.append({"what": "HarvestPlanner.step, 10 fruit", "tracker": "-", "repeats": s["runs"], "min_fps": s["min"],
+                 "median_fps": s["median"], "max_fps": s["max"], "speedup_vs_published": "", "speedup_range": ""})
+    peaks = {}
+    for name in ("c", "numpy"):
+        if name == "c" and kernel.load() is None:
+            continue
+        tracemalloc.start()
+        for dets in seqs.values():
+            tr = Sort(kernel=name)
+            for d in dets:
+                tr.update(d[:, :4])
+        peaks[name] = tracemalloc.get_traced_memory()[1] / 2**20
+        tracemalloc.stop()
+    print("peak traced memory over the 5,500 frames: " + ", ".join(f"{k} {v:.3f} MB" for k, v in peaks.items()))
+    report("track", rows, meta={"peak_traced_mb": peaks, "fps_per_repeat": rates, "kernel": kernel.status(),
+                                "frames": n_frames, "detections_per_frame": [min(n_dets), max(n_dets), float(np.mean(n_dets))]})
+    if a.profile:
+        profile_numpy(seqs)
 
 
 if __name__ == "__main__":

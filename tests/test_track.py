@@ -1,5 +1,5 @@
-"""Tracker: Kalman algebra by hand, scripted identities, equality with the per-track reference SORT,
-harvest order and modes (with and without hysteresis), MOT metrics against py-motmetrics, and the
+"""Tracker: Kalman algebra by hand, scripted identities (equality with the published SORT on every path:
+tests/test_sort_paths.py), harvest order and modes (with and without hysteresis), MOT metrics against py-motmetrics, and the
 end-to-end path on a rendered sequence (scene_tracks.json -> track -> eval tracking -> frames)."""
 
 import json
@@ -13,7 +13,6 @@ from hwangmod.cli import main
 from hwangmod.evaluate.mot import clear_mot, hypotheses_from_mot, read_mot, sequence_frames, write_mot
 from hwangmod.farm.runner import render_job
 from hwangmod.track.harvest import GREEN, HARVEST, NAVIGATION, NO_FRUIT, HarvestPlanner, plan_frame
-from hwangmod.track.reference import ReferenceSort
 from hwangmod.track.run import mode_counts
 from hwangmod.track.sort import Sort, bbox_to_z
 from hwangmod.validate import validate_dataset
@@ -79,30 +78,6 @@ def test_occluded_for_fewer_than_max_age_frames_keeps_id_and_new_fruit_gets_new_
         seen.append(dict(zip(np.round(tr.boxes[:, 1]).astype(int).tolist(), tr.ids.tolist())))
     assert {seen[f].get(185) for f in (0, 7, 11, 19)} == {2}  # box top y = 200 - 15
     assert seen[19][35] == 3 and seen[14].get(35) is None
-
-
-def _random_sequence(n_obj, frames, seed, drop=0.1, noise=2.0):
-    rng = np.random.default_rng(seed)
-    c = rng.uniform(50, 550, (n_obj, 2))
-    v = rng.normal(0, 3, (n_obj, 2))
-    wh = rng.uniform(20, 60, (n_obj, 2))
-    out = []
-    for _ in range(frames):
-        c += v
-        b = np.hstack([c - wh / 2, c + wh / 2]) + rng.normal(0, noise, (n_obj, 4))
-        out.append(b[rng.random(n_obj) > drop])
-    return out
-
-
-@pytest.mark.parametrize("n_obj,seed,max_age,min_hits", [(5, 0, 1, 3), (20, 1, 1, 3), (30, 2, 3, 1),
-                                                         pytest.param(50, 50, 1, 3, marks=pytest.mark.slow)])
-def test_same_tracks_as_the_per_track_reference(n_obj, seed, max_age, min_hits):
-    a, b = Sort(max_age, min_hits), ReferenceSort(max_age, min_hits)
-    frames = 1600 if n_obj == 50 else 300
-    for d in _random_sequence(n_obj, frames, seed):
-        ta, tb = a.update(d), b.update(d)
-        assert np.array_equal(ta.ids, tb[:, 4].astype(int))
-        assert np.allclose(ta.boxes, tb[:, :4], rtol=1e-9, atol=1e-6)
 
 
 def test_tracks_keep_class_and_smoothed_translation():
