@@ -12,8 +12,10 @@ Trackers, each given a fresh instance per sequence as the published ``sort.py`` 
   operation with filterpy 1.4.5's ``KalmanFilter`` arithmetic and book-keeping (filterpy is not installed);
 - ``published, lean filter``: the same without filterpy's copies (the faster, earlier baseline);
 - with ``--filterpy DIR`` (a folder holding the filterpy package) also filterpy's own objects.
-All run the SAME frames for the SAME number of repeats, interleaved in one process pinned to one CPU
-(``sched_setaffinity``, ``OMP_NUM_THREADS=1``). The first repeat checks that every tracker gives the
+All run the SAME frames for the SAME number of repeats, interleaved sequence by sequence in one process
+pinned to one CPU (``sched_setaffinity``, ``OMP_NUM_THREADS=1``). Rates are frames per second of the
+process's CPU time (``time.process_time``: on a shared machine it leaves out the time other processes held
+the core); the per-repeat ratios of wall-clock rates are reported beside them. The first repeat checks that every tracker gives the
 published code's tracks (ids exactly, boxes to 1e-9) and that the compiled and numpy paths agree bit for
 bit. Rates are min / median / max over the repeats; a speed-up is the ratio of the medians, with the range
 of the per-repeat ratios. ``--profile`` prints where the numpy path spends its time.
@@ -40,21 +42,19 @@ from _common import report, spread  # noqa: E402
 PUBLISHED = "published"
 
 
-def run_once(make, seqs, boxes_only: bool, keep=False):
-    """-> (frames/s over every sequence, per-frame outputs as (ids, boxes) if keep)."""
-    outs, frames, t = [], 0, 0.0
-    for dets in seqs.values():
-        tr = make()
-        if boxes_only:
-            dets = [d[:, :4] for d in dets]
-        t0 = time.perf_counter()
-        for d in dets:
-            r = tr.update(d)
-            if keep:
-                outs.append((r.ids, r.boxes) if hasattr(r, "ids") else (r[:, 4].astype(int), r[:, :4]))
-        t += time.perf_counter() - t0
-        frames += len(dets)
-    return frames / t, outs
+def run_seq(make, dets, boxes_only: bool, keep=False):
+    """One sequence on a fresh tracker -> (CPU s, wall s, per-frame (ids, boxes) if keep)."""
+    tr = make()
+    if boxes_only:
+        dets = [d[:, :4] for d in dets]
+    outs = []
+    c0, w0 = time.process_time(), time.perf_counter()
+    for d in dets:
+        r = tr.update(d)
+        if keep:
+            outs.append(r)
+    cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+    return cpu, wall, [(r.ids, r.boxes) if hasattr(r, "ids") else (r[:, 4].astype(int), r[:, :4]) for r in outs]
 
 
 def same_tracks(a, b, exact=False) -> bool:
@@ -66,25 +66,33 @@ def same_tracks(a, b, exact=False) -> bool:
     return True
 
 
-def compare(trackers: dict, seqs, repeats: int) -> dict:
-    """Interleaved repeats of every tracker on the same frames -> {name: [frames/s per repeat]}."""
-    rates = {k: [] for k in trackers}
-    first = {}
+def compare(trackers: dict, seqs, repeats: int) -> tuple[dict, dict]:
+    """Repeats of every tracker on the same frames, interleaved sequence by sequence (so that a change of
+    load on the shared machine hits all of them alike) -> ({name: [frames/s of CPU time per repeat]},
+    {name: [frames/s of wall time per repeat]})."""
+    cpu_rates, wall_rates = {k: [] for k in trackers}, {k: [] for k in trackers}
+    n_frames = sum(len(v) for v in seqs.values())
     for rep in range(repeats):
-        for name, (make, boxes_only) in trackers.items():
-            fps, outs = run_once(make, seqs, boxes_only, keep=rep == 0)
-            rates[name].append(fps)
-            if rep == 0:
-                first[name] = outs
+        cpu, wall, first = dict.fromkeys(trackers, 0.0), dict.fromkeys(trackers, 0.0), {k: [] for k in trackers}
+        for dets in seqs.values():
+            for name, (make, boxes_only) in trackers.items():
+                c, w, outs = run_seq(make, dets, boxes_only, keep=rep == 0)
+                cpu[name] += c
+                wall[name] += w
+                first[name] += outs
+        for name in trackers:
+            cpu_rates[name].append(n_frames / cpu[name])
+            wall_rates[name].append(n_frames / wall[name])
         if rep == 0:
             for name, outs in first.items():
                 if name != PUBLISHED and not same_tracks(outs, first[PUBLISHED]):
                     sys.exit(f"bench/track.py: {name} gave other tracks than the published code")
             if "hwangmod compiled" in first and not same_tracks(first["hwangmod compiled"], first["hwangmod numpy"], exact=True):
                 sys.exit("bench/track.py: the compiled and numpy paths differ")
-            first.clear()
-        print(f"repeat {rep + 1}/{repeats}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in rates.items()), flush=True)
-    return rates
+            print("same tracks and ids as the published code: every tracker", flush=True)
+        print(f"repeat {rep + 1}/{repeats} (frames/s, CPU time): "
+              + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in cpu_rates.items()), flush=True)
+    return cpu_rates, wall_rates
 
 
 def profile_numpy(seqs) -> None:
@@ -138,16 +146,18 @@ def main() -> None:
     n_dets = [len(d) for v in seqs.values() for d in v]
     print(f"{len(seqs)} MOT15-like sequences, {n_frames} frames, {min(n_dets)}-{max(n_dets)} detections per frame "
           f"(mean {np.mean(n_dets):.1f}); kernel: {kernel.status()}", flush=True)
-    rates = compare(trackers, seqs, a.repeats)
-    base = rates[PUBLISHED]
+    rates, wall = compare(trackers, seqs, a.repeats)
+    base, wbase = rates[PUBLISHED], wall[PUBLISHED]
     rows = []
     for name, r in rates.items():
         s = spread(r)
         ratios = [x / y for x, y in zip(r, base)]
+        wratios = [x / y for x, y in zip(wall[name], wbase)]
         rows.append({"what": f"update, MOT15-like ({n_frames} frames)", "tracker": name, "repeats": s["runs"],
                      "min_fps": s["min"], "median_fps": s["median"], "max_fps": s["max"],
                      "speedup_vs_published": s["median"] / statistics.median(base),
-                     "speedup_range": f"{min(ratios):.1f}-{max(ratios):.1f}"})
+                     "speedup_range": f"{min(ratios):.1f}-{max(ratios):.1f}",
+                     "wall_speedup_range": f"{min(wratios):.1f}-{max(wratios):.1f}"})
     planner = HarvestPlanner()
     rng = np.random.default_rng(0)
     cls, tt = rng.integers(1, 3, 10), rng.uniform(100, 900, (10, 3))
@@ -159,7 +169,8 @@ def main() -> None:
         hp.append(20000 / (time.perf_counter() - t0))
     s = spread(hp)
     rows.append({"what": "HarvestPlanner.step, 10 fruit", "tracker": "-", "repeats": s["runs"], "min_fps": s["min"],
-                 "median_fps": s["median"], "max_fps": s["max"], "speedup_vs_published": "", "speedup_range": ""})
+                 "median_fps": s["median"], "max_fps": s["max"], "speedup_vs_published": "", "speedup_range": "",
+                 "wall_speedup_range": ""})
     peaks = {}
     for name in ("c", "numpy"):
         if name == "c" and kernel.load() is None:
@@ -172,7 +183,8 @@ def main() -> None:
         peaks[name] = tracemalloc.get_traced_memory()[1] / 2**20
         tracemalloc.stop()
     print("peak traced memory over the 5,500 frames: " + ", ".join(f"{k} {v:.3f} MB" for k, v in peaks.items()))
-    report("track", rows, meta={"peak_traced_mb": peaks, "fps_per_repeat": rates, "kernel": kernel.status(),
+    report("track", rows, meta={"peak_traced_mb": peaks, "cpu_fps_per_repeat": rates, "wall_fps_per_repeat": wall,
+                                "kernel": kernel.status(),
                                 "frames": n_frames, "detections_per_frame": [min(n_dets), max(n_dets), float(np.mean(n_dets))]})
     if a.profile:
         profile_numpy(seqs)

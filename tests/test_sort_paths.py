@@ -192,3 +192,29 @@ def test_without_a_compiler_auto_falls_back_to_numpy(monkeypatch, tmp_path):
     finally:
         kernel._CACHE.clear()
         kernel._CACHE.update(saved)
+
+
+@pytest.mark.parametrize("max_id_threshold", [None, 12])
+def test_compat_confirmed_ids_mirror_upstreams_id_management(max_id_threshold, sort_kernel):
+    for dets in mot15_like(frames=SHORT).values():
+        ref = ReferenceSort(ids="confirmed", max_id_threshold=max_id_threshold)
+        c = sort_compat.Sort(max_id_threshold=max_id_threshold, ids="confirmed", kernel=sort_kernel)
+        reported = set()  # inner tracks ever reported
+        for d in dets:
+            r, o = ref.update(d), c.update(d)
+            assert np.array_equal(o[:, 4], r[:, 4]) and np.allclose(o[:, :4], r[:, :4], rtol=1e-9, atol=1e-6)
+            assert max_id_threshold or len(set(o[:, 4])) == len(o)  # (past a full threshold, upstream repeats 1)
+            reported |= set(c._given)
+            assert o[:, 4].max(initial=1) <= (max_id_threshold or np.inf)
+        assert c.active_ids == ref.active_ids
+        if max_id_threshold:
+            assert len(reported) > max_id_threshold  # so ids were freed and handed out again
+    # "confirmed" numbers reported tracks 1, 2, 3 ... without the gaps "created" leaves for tentative tracks
+    a, b = sort_compat.Sort(ids="confirmed"), sort_compat.Sort()
+    ids_a, ids_b = set(), set()
+    for d in mot15_like(frames={"TUD-Campus": 71})["TUD-Campus"]:
+        ids_a |= set(a.update(d)[:, 4].tolist())
+        ids_b |= set(b.update(d)[:, 4].tolist())
+    assert sorted(ids_a) == list(range(1, len(ids_a) + 1)) and max(ids_b) > len(ids_b)
+    with pytest.raises(ValueError, match="none of"):
+        sort_compat.Sort(ids="sometimes")

@@ -4,7 +4,7 @@ the same packed state rows, called through ctypes.
 
 Built on first use with the system C compiler (``$CC``, else Python's, else ``cc``; ``-O2
 -ffp-contract=off``, so no fused multiply-add changes a rounding) into ``$HWANGMOD_CACHE`` (default
-``~/.cache/hwangmod``), keyed by a hash of the source; nothing is installed. Where no compiler works the
+``~/.cache/hwangmod``), keyed by a hash of the source and the platform; nothing is installed. Where no compiler works the
 tracker falls back to numpy (:func:`load` returns None and :func:`status` says why). The Hungarian step
 stays scipy's ``linear_sum_assignment`` (called between the kernel's two phases), so ties are broken
 exactly as in the numpy path and the published code.
@@ -18,6 +18,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import subprocess
 import sysconfig
 import tempfile
@@ -254,7 +255,7 @@ def load():
         return _CACHE["fn"]
     fn = None
     try:
-        digest = hashlib.sha256(SOURCE.encode()).hexdigest()[:16]
+        digest = hashlib.sha256(f"{SOURCE}{platform.machine()}{platform.system()}".encode()).hexdigest()[:16]
         cache = Path(os.environ.get("HWANGMOD_CACHE") or Path.home() / ".cache" / "hwangmod")
         path = cache / f"sort_kernel-{digest}{sysconfig.get_config_var('SHLIB_SUFFIX') or '.so'}"
         if not path.exists():

@@ -267,14 +267,51 @@ def associate(detections, trackers, iou_threshold=0.3):
 
 class ReferenceSort:
     """Upstream's ``Sort``; ``kalman`` is the filter class (:class:`FilterpyKalmanFilter`,
-    :class:`LeanKalmanFilter`, or filterpy's own ``KalmanFilter``)."""
+    :class:`LeanKalmanFilter`, or filterpy's own ``KalmanFilter``).
 
-    def __init__(self, max_age=1, min_hits=3, iou_threshold=0.3, kalman=KalmanFilter):
+    ``ids="created"`` numbers output ids as the published code has since 2016 (the tracker counter at birth
+    plus one). ``ids="confirmed"`` is upstream's later ID management (``Sort(..., max_id_threshold)``): a
+    per-tracker id handed out when a track is first reported, released when it is reaped, and with
+    ``max_id_threshold`` the lowest free id once the counter passes the threshold."""
+
+    def __init__(self, max_age=1, min_hits=3, iou_threshold=0.3, kalman=KalmanFilter, ids="created",
+                 max_id_threshold=None):
         self.max_age, self.min_hits, self.iou_threshold = max_age, min_hits, iou_threshold
         self.kalman = kalman
         self.trackers = []
         self.frame_count = 0
         KalmanBoxTracker.count = 0
+        self.ids, self.max_id_threshold = ids, max_id_threshold
+        self.active_ids = set()
+        self.next_available_id = 1
+
+    def get_next_id(self):
+        """Upstream's managed ids (``ids="confirmed"``)."""
+        thr = self.max_id_threshold
+        if thr is None:
+            while self.next_available_id in self.active_ids:
+                self.next_available_id += 1
+        else:
+            while self.next_available_id in self.active_ids and self.next_available_id <= thr:
+                self.next_available_id += 1
+            if self.next_available_id > thr:
+                free = [i for i in range(1, thr + 1) if i not in self.active_ids]
+                self.next_available_id = free[0] if free else 1
+        current = self.next_available_id
+        self.active_ids.add(current)
+        self.next_available_id += 1
+        return current
+
+    def _out_id(self, trk):
+        if self.ids == "created":
+            return trk.id + 1  # ids from 1 (MOT convention)
+        if not hasattr(trk, "assigned_id"):
+            trk.assigned_id = self.get_next_id()
+        return trk.assigned_id
+
+    def _forget(self, trk):
+        if hasattr(trk, "assigned_id"):
+            self.active_ids.discard(trk.assigned_id)
 
     def update(self, dets=np.empty((0, 5))):
         """dets (N, 5) [x1, y1, x2, y2, score] (or (N, 4)) -> (K, 5) [x1, y1, x2, y2, id]"""
@@ -299,8 +336,9 @@ class ReferenceSort:
         for trk in reversed(self.trackers):
             d = trk.get_state()[0]
             if trk.time_since_update < 1 and (trk.hit_streak >= self.min_hits or self.frame_count <= self.min_hits):
-                ret.append(np.concatenate((d, [trk.id + 1])).reshape(1, -1))  # ids from 1 (MOT convention)
+                ret.append(np.concatenate((d, [self._out_id(trk)])).reshape(1, -1))
             i -= 1
             if trk.time_since_update > self.max_age:
+                self._forget(trk)
                 self.trackers.pop(i)
         return np.concatenate(ret) if ret else np.empty((0, 5))

@@ -210,11 +210,16 @@ class Sort:
         return res
 
     def _update_compiled(self, boxes, scores, classes, t) -> Tracks:
+        rows = self._compiled_rows(boxes, scores, classes, t)
+        return Tracks(rows[:, :4], rows[:, 4].astype(np.int64), rows[:, 6].astype(np.int64), rows[:, 7:10], rows[:, 5])
+
+    def _compiled_rows(self, boxes, scores=None, classes=None, t=None) -> np.ndarray:
+        """The compiled frame (frame_count already advanced) -> (K, 10) rows [x1 y1 x2 y2 id score class t]."""
         run = self._run
         rows, self._next_id = run.step(boxes, scores, classes, t, self.frame_count, self.min_hits, self.max_age,
                                        self._next_id, linear_sum_assignment)
         self.st, self.iv = run.st[:run.n], run.iv[:run.n]
-        return Tracks(rows[:, :4], rows[:, 4].astype(np.int64), rows[:, 6].astype(np.int64), rows[:, 7:10], rows[:, 5])
+        return rows
 
     def _update_matched(self, ti, di, boxes, scores, classes, t):
         """Kalman update of tracks ti with detections di: filterpy's Joseph form (I − K H) P (I − K H)ᵀ + K R Kᵀ
