@@ -1,11 +1,14 @@
-"""Tracking and harvest logic: SORT (:mod:`hwangmod.track.sort`), harvest order and mode switching
-(:mod:`hwangmod.track.harvest`), running both over a split with MOT files and drawing
-(:mod:`hwangmod.track.run`), the ``hwangmod track`` command (:mod:`hwangmod.track.cli`), and the per-track
-reference SORT that the tests hold the vectorised one to (:mod:`hwangmod.track.reference`).
+"""Tracking and harvest logic: SORT (:mod:`hwangmod.track.sort`, with its compiled frame
+:mod:`hwangmod.track.kernel` and the drop-in for the published code :mod:`hwangmod.track.sort_compat`),
+harvest order and mode switching (:mod:`hwangmod.track.harvest`), running both over a split with MOT files
+and drawing (:mod:`hwangmod.track.run`), the ``hwangmod track`` command (:mod:`hwangmod.track.cli`), the
+published SORT operation for operation that every path is held to (:mod:`hwangmod.track.reference`), and
+MOT15-like test sequences (:mod:`hwangmod.track.synthetic`).
 
 Boxes are [x1, y1, x2, y2] px (:mod:`hwangmod.boxes`), translations camera-frame mm. May import numpy,
-scipy, hwangmod.boxes, hwangmod.classes, hwangmod.bop and hwangmod.evaluate (ground truth, MOT files);
-evaluate never imports track.
+scipy, the standard library (ctypes and the C compiler for the kernel), hwangmod.boxes, hwangmod.classes,
+hwangmod.errors, hwangmod.atomic, hwangmod.bop and hwangmod.evaluate (ground truth, MOT files); evaluate
+never imports track.
 """
 
 from hwangmod.lazy import lazy_exports

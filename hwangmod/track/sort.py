@@ -160,8 +160,8 @@ class Sort:
                 P[:, 4 + q, 4 + q] = st[:, PC.start + q]
         return P
 
-    def predict(self) -> np.ndarray:
-        """Advance every track one frame; returns the predicted boxes (n, 4)."""
+    def _predict(self) -> np.ndarray:
+        """Advance every track one frame (the numpy path); returns the predicted boxes (n, 4)."""
         st = self.st
         st[(st[:, 6] + st[:, 2]) <= 0, 6] = 0.0  # the original's guard against a negative area
         self.st = st = st @ _A + _B
@@ -185,7 +185,7 @@ class Sort:
         if self._run is not None:
             return self._update_compiled(boxes, scores, classes, t)
         with np.errstate(invalid="ignore", divide="ignore"):
-            pred = self.predict()
+            pred = self._predict()
             ok = ~np.isnan(pred).any(axis=1)
             if not ok.all():
                 self._keep(ok)
