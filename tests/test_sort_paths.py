@@ -90,6 +90,9 @@ def test_compiled_and_numpy_paths_agree_bit_for_bit_with_classes_scores_translat
     for k, d in enumerate(_random_sequence(15, 200, 9, drop=0.2, noise=3.0)):
         if k % 50 == 7:
             d = np.vstack([d, [[100.0, 100.0, 100.0, 140.0]]])  # zero width: area 0, NaN prediction later
+        if k == 100:  # settings changed on the way are read by both paths
+            a.iou_threshold = b.iou_threshold = 0.5
+            a.t_alpha = b.t_alpha = 0.3
         cls, sc, t = rng.integers(1, 3, len(d)), rng.random(len(d)), rng.normal(500, 50, (len(d), 3))
         with np.errstate(invalid="ignore", divide="ignore"):
             ta, tb = a.update(d, sc, cls, t), b.update(d, sc, cls, t)

@@ -7,7 +7,8 @@ an IoU gate (0.3), ``max_age``, ``min_hits``, and the guard that zeroes ṡ when
 become negative. The filter matrices are filterpy's (P0 = diag(10, 10, 10, 10, 1e4, 1e4, 1e4),
 R = diag(1, 1, 10, 10), Q = diag(1, 1, 1, 1, .01, .01, 1e-4)), with its Joseph-form update.
 All tracks live in arrays (state (n,7), covariance (n,7,7)), so a frame costs a fixed number of numpy
-calls instead of a Python object per track.
+calls instead of a Python object per track. ``kernel="c"`` (the default where a C compiler works) runs the
+same frame, on the same packed rows, in one compiled function (:mod:`hwangmod.track.kernel`), bit for bit.
 
 Detections: ``(N, 4)`` boxes ``[x1, y1, x2, y2]`` (px), optional scores, classes (obj_id) and 3D
 translations (camera frame, mm), which tracks keep: the class of the last detection, and the translation
@@ -216,6 +217,7 @@ class Sort:
     def _compiled_rows(self, boxes, scores=None, classes=None, t=None) -> np.ndarray:
         """The compiled frame (frame_count already advanced) -> (K, 10) rows [x1 y1 x2 y2 id score class t]."""
         run = self._run
+        run.par[:3] = self.iou_threshold, self.t_alpha, self.t_beta  # as the numpy path, read every frame
         rows, self._next_id = run.step(boxes, scores, classes, t, self.frame_count, self.min_hits, self.max_age,
                                        self._next_id, linear_sum_assignment)
         self.st, self.iv = run.st[:run.n], run.iv[:run.n]
