@@ -221,3 +221,16 @@ def test_compat_confirmed_ids_mirror_upstreams_id_management(max_id_threshold, s
     assert sorted(ids_a) == list(range(1, len(ids_a) + 1)) and max(ids_b) > len(ids_b)
     with pytest.raises(ValueError, match="none of"):
         sort_compat.Sort(ids="sometimes")
+
+
+def test_compiled_buffers_grow_with_a_crowded_frame():
+    _compiled_or_skip()
+    rng = np.random.default_rng(8)
+    a, b = Sort(min_hits=1, kernel="numpy"), Sort(min_hits=1, kernel="c")
+    c = rng.uniform(0, 2000, (300, 2))
+    for k, n in enumerate([5, 300, 280, 10, 0, 300, 3]):  # past the kernel's first 64 rows, then back
+        d = np.hstack([c[:n] - 10, c[:n] + 10]) + rng.normal(0, 0.5, (n, 4)) + k
+        ta, tb = a.update(d), b.update(d)
+        assert np.array_equal(ta.ids, tb.ids) and np.array_equal(ta.boxes, tb.boxes)
+        assert np.array_equal(a.x, b.x) and len(a) == len(b)
+    assert b._run.cap >= 580 and len(tb) == 3
