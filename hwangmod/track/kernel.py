@@ -265,7 +265,7 @@ def load():
         fn.restype = ctypes.c_int
         fn.argtypes = [ctypes.c_void_p] * 13
         _CACHE["status"] = f"compiled kernel {path}"
-    except (OSError, subprocess.SubprocessError, ValueError) as err:
+    except (OSError, RuntimeError, subprocess.SubprocessError, ValueError) as err:  # RuntimeError: no home folder
         detail = getattr(err, "stderr", b"") or b""
         _CACHE["status"] = f"numpy (no compiled kernel: {err} {detail.decode(errors='replace')[:200]})".strip()
     _CACHE["fn"] = fn
