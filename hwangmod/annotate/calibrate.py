@@ -21,7 +21,7 @@ import numpy as np
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import jsonio
 from hwangmod.bop.layout import CAMERA_CALIBRATION
-from hwangmod.errors import HwangmodError
+from hwangmod.errors import FormatError, HwangmodError
 
 
 def parse_board(text: str) -> tuple[int, int]:
@@ -123,11 +123,18 @@ def write_calibration(res: dict, out, depth_scale: float = 1.0) -> list[Path]:
     return [out, side]
 
 
-def load_calibration(camera_json) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """(K, dist, width, height) from camera.json and, when present, camera_calibration.json beside it."""
+def load_calibration(camera_json, calibration=None) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """(K, dist, width, height) from camera.json and the distortion of ``calibration`` (default: the
+    camera_calibration.json beside camera.json when present; none: no distortion)."""
     cam = jsonio.load_camera(camera_json)
-    side = Path(camera_json).with_name(CAMERA_CALIBRATION)
+    side = Path(calibration) if calibration else Path(camera_json).with_name(CAMERA_CALIBRATION)
     dist = np.zeros(5)
-    if side.exists():
-        dist = np.asarray(json.loads(side.read_text())["dist"], float)
+    if calibration or side.exists():
+        d = jsonio.load_json(side)
+        try:
+            dist = np.asarray(d["dist"], float).ravel()
+        except (KeyError, TypeError, ValueError):
+            raise FormatError("expected a 'dist' list of distortion coefficients", side) from None
+        if dist.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(dist)):
+            raise FormatError(f"'dist' needs 4, 5, 8, 12 or 14 finite coefficients, got {dist.size}", side)
     return cam["K"], dist, cam["width"], cam["height"]

@@ -23,7 +23,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=CAMERA_JSON)
     a = sub.add_parser("annotate", help="label real images with solvePnP poses")
     a.set_defaults(func=run_annotate)
-    asub = a.add_subparsers(dest="annotate_cmd", metavar="{add,check}", required=True)
+    asub = a.add_subparsers(dest="annotate_cmd", metavar="{add,check,ui}", required=True)
     q = asub.add_parser("add", help="add one image with its 2D-3D point pairs to a split")
     q.add_argument("dataset")
     q.add_argument("--split", default="train_real")
@@ -38,6 +38,16 @@ def add_parser(sub) -> None:
     c.add_argument("dataset")
     c.add_argument("--split", default="train_real")
     c.add_argument("--out", required=True)
+    u = asub.add_parser("ui", help="label photos in the browser: click points, solve, see the overlay, save")
+    u.add_argument("dataset")
+    u.add_argument("--split", default="train_real")
+    u.add_argument("--images", required=True, help="folder of the photos to label")
+    u.add_argument("--camera", required=True, help=f"{CAMERA_JSON} of the photos' camera")
+    u.add_argument("--calibration", help=f"distortion ({CAMERA_CALIBRATION}; default: the one beside --camera, if any)")
+    u.add_argument("--models", help=f"models folder (default: the dataset's {MODEL_KINDS[0]}/)")
+    u.add_argument("--method", choices=["sqpnp", "ransac"], default="sqpnp")
+    u.add_argument("--host", default="127.0.0.1", help="address to listen on (default: this machine only)")
+    u.add_argument("--port", type=int, default=8765)
     m = sub.add_parser("mix", help="a split mixed from several sources by ratio (e.g. virtual 7 : real 3)")
     m.set_defaults(func=run_mix)
     m.add_argument("out")
@@ -77,6 +87,8 @@ def run_annotate(args) -> int:
     """``annotate add``: pose one image's instances and add it to the split; ``check``: draw overlays."""
     from hwangmod.annotate import label
 
+    if args.annotate_cmd == "ui":
+        return run_ui(args)
     if args.annotate_cmd == "check":
         paths = label.check_overlays(args.dataset, args.split, args.out)
         print(f"wrote {len(paths)} overlays -> {args.out}")
@@ -87,6 +99,28 @@ def run_annotate(args) -> int:
         print(f"instance {k} (obj {e['obj_id']}): {e['points']} points, reprojection RMS {e['rms_px']:.2f} px, "
               f"max {e['max_px']:.2f} px")
     print(f"added {args.split}/{r['scene_id']:06d} image {r['im_id']}" + (" (undistorted)" if r["undistorted"] else ""))
+    return 0
+
+
+def run_ui(args) -> int:
+    """Serve the labelling page until Ctrl-C; prints the URL, opens nothing."""
+    from hwangmod.annotate.session import LabelSession
+    from hwangmod.annotate.ui import UIServer
+
+    if not 0 <= args.port <= 65535:
+        raise HwangmodError(f"--port must be 0..65535, got {args.port}")
+    session = LabelSession(args.dataset, args.split, args.images, args.camera, args.models, args.calibration,
+                           args.method)
+    server = UIServer(session, args.host, args.port)
+    n = len(session.image_names())
+    print(f"labelling {n} images of {args.images} into {args.dataset}/{args.split}: open {server.url} "
+          "(Ctrl-C stops)", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
     return 0
 
 

@@ -15,6 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from hwangmod.atomic import write_bytes_atomic
 from hwangmod.errors import FormatError
 
 JPEG_QUALITY = 95
@@ -50,9 +51,8 @@ def encode_png_gray(im: np.ndarray) -> bytes:
 
 
 def _write_bytes(path: Path, data: bytes) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(data)
+    """Atomically (a temporary file renamed into place): a reader never sees a half-written image."""
+    write_bytes_atomic(path, data)
 
 
 def _write(path: Path, im: np.ndarray, params=()) -> None:
@@ -61,7 +61,7 @@ def _write(path: Path, im: np.ndarray, params=()) -> None:
     ok, buf = cv2.imencode(path.suffix, im, list(params))
     if not ok:
         raise FormatError("image encoding failed", path)
-    path.write_bytes(buf.tobytes())
+    write_bytes_atomic(path, buf.tobytes())
 
 
 def _read(path, flags) -> np.ndarray:

@@ -27,14 +27,17 @@ MIX_MANIFEST = "mix_manifest.json"  # hwangmod mix, in the split: where each ima
 SPLIT_MANIFEST = "split_manifest.json"  # hwangmod split, in each part: where each scene came from
 SCENE_SPEC = "scene_spec.json"
 SCENE_TRACKS = "scene_tracks.json"
+SCENE_LABELS = "scene_labels.json"  # hwangmod annotate: each labelled image's source name and 2D-3D point pairs
+LABEL_STATUS = "label_status.json"  # hwangmod annotate ui, in the split: images marked skipped
 TARGETS_BOP19 = "test_targets_bop19.json"
 TARGETS_BOP24 = "test_targets_bop24.json"
 DATASET_INFO = "dataset_info.md"  # BOP's free-text description at the dataset root (optional)
 CLASSES_JSON = "classes.json"  # hwangmod: {obj_id: "ripe"|"unripe"} at the root (and in a job's models folder)
 # the files each level of a dataset may hold (validate warns about any other non-hidden file there)
 ROOT_FILES = (CAMERA_JSON, CAMERA_CALIBRATION, CLASSES_JSON, DATASET_INFO, MERGE_MANIFEST, TARGETS_BOP19, TARGETS_BOP24)
-SPLIT_FILES = (VALID_POSES_SUMMARY, MIX_MANIFEST, SPLIT_MANIFEST)
-SCENE_FILES = (SCENE_CAMERA, SCENE_GT, SCENE_GT_INFO, SCENE_GT_COCO, VALID_POSES_TXT, SCENE_SPEC, SCENE_TRACKS)
+SPLIT_FILES = (VALID_POSES_SUMMARY, MIX_MANIFEST, SPLIT_MANIFEST, LABEL_STATUS)
+SCENE_FILES = (SCENE_CAMERA, SCENE_GT, SCENE_GT_INFO, SCENE_GT_COCO, VALID_POSES_TXT, SCENE_SPEC, SCENE_TRACKS,
+               SCENE_LABELS)
 
 
 IMAGE_DIRS = ("rgb", "depth", "depth_noisy", "mask", "mask_visib")  # image folders of a scene
@@ -104,6 +107,10 @@ class DatasetLayout:
 
     def valid_poses_summary(self, split: str) -> Path:
         return self.root / split / VALID_POSES_SUMMARY
+
+    def label_status(self, split: str) -> Path:
+        """hwangmod annotate ui's record of the images marked skipped in ``split``."""
+        return self.root / split / LABEL_STATUS
 
     def targets(self, version: str = "bop19") -> Path:
         return self.root / (TARGETS_BOP19 if version == "bop19" else TARGETS_BOP24)
@@ -194,6 +201,7 @@ class SceneLayout:
     valid_poses = _in_scene(VALID_POSES_TXT)
     scene_spec = _in_scene(SCENE_SPEC, "hwangmod's sampled SceneSpec (re-renderable), beside the BOP files")
     scene_tracks = _in_scene(SCENE_TRACKS, "track ids of a sequence scene (hwangmod's tracking ground truth)")
+    scene_labels = _in_scene(SCENE_LABELS, "a labelled real image's source file name and 2D-3D point pairs")
 
     def image_dir(self, kind: str) -> Path:
         """One of :data:`IMAGE_DIRS` (rgb, depth, depth_noisy, mask, mask_visib)."""
