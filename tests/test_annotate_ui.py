@@ -464,15 +464,15 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     assert np.linalg.norm(np.array(res["t"]) - t) < 1.0 and rotation_angle_deg(np.array(res["R"]) @ R.T) < 1.0
     assert "RMS" in d.find_element(By.ID, "solveLine").text
     assert len(d.find_elements(By.CSS_SELECTOR, "#pairs tbody tr")) == 8
-    shot = tmp_path / "annotate_ui.png"
-    d.save_screenshot(str(shot))
-    assert cv2.imread(str(shot)) is not None
-    if os.environ.get("HWANGMOD_UI_SCREENSHOT"):  # the docs' figure: docs/images/annotate_ui.png
-        _docs_screenshot(shot, Path(os.environ["HWANGMOD_UI_SCREENSHOT"]))
     # save (the key), validate, and the label equals annotate add's on the same pairs
     d.find_element(By.TAG_NAME, "body").send_keys("s")
     _wait_idle(d)
     assert "saved train_real/000000 image 0" in d.find_element(By.ID, "status").text
+    shot = tmp_path / "annotate_ui.png"  # the page with the overlay
+    d.save_screenshot(str(shot))
+    assert cv2.imread(str(shot)).shape[:2] == tuple(d.execute_script("return [window.innerHeight, window.innerWidth]"))
+    if os.environ.get("HWANGMOD_UI_SCREENSHOT"):  # the docs' figure: docs/images/annotate_ui.png
+        _docs_screenshot(shot, Path(os.environ["HWANGMOD_UI_SCREENSHOT"]))
     rep = validate_dataset(served["dataset"])
     assert rep.errors == 0 and rep.warnings == 0, [f.line() for f in rep.findings]
     pts = tmp_path / "points.json"
@@ -497,6 +497,17 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     gt = jsonio.load_scene_gt(served["dataset"] / "train_real" / "000000" / "scene_gt.json")
     assert list(gt) == [0] and np.linalg.norm(gt[0][0]["cam_t_m2c"] - t) < 1.0
     assert len(jsonio.load_json(served["dataset"] / "train_real" / "000000" / "scene_labels.json")["0"]["instances"][0]["pairs"]) == 7
+    # a second fruit (key a) of the other class: the model pane shows obj 2; then removed again
+    d.find_element(By.TAG_NAME, "body").send_keys("a")
+    _wait_idle(d)
+    from selenium.webdriver.support.ui import Select
+
+    Select(d.find_elements(By.CSS_SELECTOR, "#instances select")[1]).select_by_value("2")
+    _wait_idle(d)
+    assert d.execute_script(S + ".insts.map(i => i.obj_id)") == [1, 2] and d.execute_script(S + ".render.obj_id") == 2
+    d.find_elements(By.CSS_SELECTOR, "#instances button")[1].click()
+    _wait_idle(d)
+    assert d.execute_script(S + ".insts.length") == 1
     # next image (key n), skip it (key k)
     d.find_element(By.TAG_NAME, "body").send_keys("n")
     _wait_idle(d)
@@ -511,7 +522,7 @@ def _docs_screenshot(src: Path, dst: Path) -> None:
     """The screenshot as a palette PNG under 200 KB."""
     from PIL import Image
 
-    im = Image.open(src).convert("RGB").quantize(colors=128, method=Image.Quantize.MEDIANCUT)
+    im = Image.open(src).convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
     dst.parent.mkdir(parents=True, exist_ok=True)
     im.save(dst, optimize=True)
     assert dst.stat().st_size < 200_000, dst.stat().st_size

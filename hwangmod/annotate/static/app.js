@@ -122,6 +122,15 @@ function resizeCanvas(c) {
   const ctx = c.getContext("2d"); ctx.setTransform(d, 0, 0, d, 0, 0); return ctx;
 }
 
+function marker(ctx, x, y, label, fill, selected) { // a numbered point: its centre is the exact position
+  ctx.beginPath(); ctx.arc(x, y, selected ? 7 : 5, 0, 2 * Math.PI);
+  ctx.lineWidth = 3; ctx.strokeStyle = "#000"; ctx.stroke();
+  ctx.lineWidth = 1.5; ctx.strokeStyle = selected ? "#fff" : fill; ctx.stroke();
+  ctx.fillStyle = fill; ctx.fillRect(x - 1, y - 1, 2, 2);
+  ctx.font = "bold 13px sans-serif"; ctx.lineWidth = 3; ctx.strokeStyle = "#000";
+  ctx.strokeText(String(label), x + 7, y - 7); ctx.fillStyle = "#fff"; ctx.fillText(String(label), x + 7, y - 7);
+}
+
 function drawPhoto() {
   const ctx = resizeCanvas(photo);
   ctx.clearRect(0, 0, photo.clientWidth, photo.clientHeight);
@@ -143,9 +152,9 @@ function drawPhoto() {
       ctx.setLineDash([]);
       if (ov.axes.length === 4) {
         const o = S.toCanvas(...ov.axes[0]);
-        ["#ff3030", "#30ff30", "#3080ff"].forEach((c, k) => {
+        ["#ff2020", "#20e020", "#2060ff"].forEach((c, k) => {
           const q = S.toCanvas(...ov.axes[k + 1]);
-          ctx.strokeStyle = c; ctx.lineWidth = 2; ctx.beginPath(); ctx.moveTo(o[0], o[1]); ctx.lineTo(q[0], q[1]); ctx.stroke();
+          ctx.strokeStyle = c; ctx.lineWidth = 3; ctx.beginPath(); ctx.moveTo(o[0], o[1]); ctx.lineTo(q[0], q[1]); ctx.stroke();
         });
       }
       ctx.strokeStyle = "#ff4040"; ctx.lineWidth = 1;
@@ -159,12 +168,7 @@ function drawPhoto() {
     inst.px.forEach((p, k) => {
       if (p == null) return;
       const q = S.toCanvas(p[0], p[1]);
-      const sel = act && S.sel && S.sel.k === k;
-      ctx.beginPath(); ctx.arc(q[0], q[1], sel ? 6 : 4, 0, 2 * Math.PI);
-      ctx.fillStyle = act ? col : "rgba(200,200,200,0.6)"; ctx.fill();
-      ctx.strokeStyle = "#000"; ctx.lineWidth = 1; ctx.stroke();
-      ctx.fillStyle = "#fff"; ctx.font = "bold 12px sans-serif";
-      ctx.fillText(String(k + 1), q[0] + 6, q[1] - 6);
+      marker(ctx, q[0], q[1], k + 1, act ? col : "rgba(200,200,200,0.7)", act && S.sel && S.sel.k === k);
     });
   });
 }
@@ -181,10 +185,7 @@ function drawMarks() {
   inst.mp.forEach((X, k) => {
     if (X == null) return;
     const p = S.projectModel(X); if (!p) return;
-    const x = p[0] + 0.5, y = p[1] + 0.5, sel = S.sel && S.sel.k === k;
-    ctx.beginPath(); ctx.arc(x, y, sel ? 6 : 4, 0, 2 * Math.PI); ctx.fillStyle = col; ctx.fill();
-    ctx.strokeStyle = "#000"; ctx.stroke();
-    ctx.fillStyle = "#fff"; ctx.font = "bold 12px sans-serif"; ctx.fillText(String(k + 1), x + 6, y - 6);
+    marker(ctx, p[0] + 0.5, p[1] + 0.5, k + 1, col, S.sel && S.sel.k === k);
   });
 }
 
@@ -249,8 +250,15 @@ function drawAll() { drawPhoto(); drawMarks(); drawSide(); }
 
 // ------------------------------------------------------------------ the model pane
 
+function modelSize() { // the square view that fits the pane, in steps of 32 px
+  const pane = $("modelPane");
+  const n = Math.min(pane.clientWidth - 16, pane.clientHeight - 40);
+  return Math.max(128, Math.min(768, 32 * Math.floor(n / 32)));
+}
+
 async function updateModel() {
   const inst = activeInst(); if (!inst) return;
+  S.view.size = modelSize();
   if (modelBusy) { modelAgain = true; return; }
   modelBusy = true;
   const v = S.view, obj = inst.obj_id;
@@ -446,7 +454,7 @@ $("next").onclick = () => loadImage(S.cur + 1);
 $("save").onclick = save;
 $("skip").onclick = skip;
 $("addInstance").onclick = addInstance;
-window.addEventListener("resize", () => drawAll());
+window.addEventListener("resize", () => { drawAll(); if (S.view.size !== modelSize()) updateModel(); });
 
 S.loadImage = loadImage;
 
