@@ -23,6 +23,11 @@ demo: $(STAMP)
 	$(BIN)/hwangmod stats out/demo --plots out/demo/stats
 
 test: $(STAMP)
+	@# the browser tests' headless Chromium (Debian packages; as root, only when missing; else those tests skip)
+	-@command -v chromium >/dev/null && command -v chromedriver >/dev/null || { [ "$$(id -u)" = 0 ] && \
+	  { DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null 2>&1 || \
+	    { apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null 2>&1; }; } || \
+	  echo "chromium not installed: the browser tests will skip"; }
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
 lint: $(STAMP)

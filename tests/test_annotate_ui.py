@@ -408,11 +408,11 @@ def _photo_click(d, uv):
 
 @pytest.mark.slow
 def test_label_a_photo_in_the_browser(served, browser, tmp_path):
-    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
     from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
     from selenium.webdriver.common.by import By
 
-    d, R, t, mesh = browser, served["R"], served["t"], served["mesh"]
+    d, R, t = browser, served["R"], served["t"]
     d.get(served["url"])
     _wait_idle(d)
     assert d.find_element(By.ID, "imageName").text.startswith(PHOTO)

@@ -40,7 +40,7 @@ TOP_COMMANDS = [
 COMMAND_PATHS = [
     "mesh", "mesh prepare", "mesh citrus", "mesh leaf", "mesh branch", "render", "validate", "stats",
     "jobs", "jobs status", "merge", "eval", "eval poses", "eval ripeness", "eval tracking", "track",
-    "train", "predict", "e2e", "calibrate", "annotate", "annotate add", "annotate check", "mix", "split",
+    "train", "predict", "e2e", "calibrate", "annotate", "annotate add", "annotate check", "annotate ui", "mix", "split",
 ]
 
 
@@ -99,6 +99,7 @@ LEAVES = {
     "calibrate": (["a.png", "--board", "9x6", "--square", "25"], "hwangmod.annotate.cli"),
     "annotate add": (["d", "--image", "i", "--camera", "c", "--points", "p"], "hwangmod.annotate.cli"),
     "annotate check": (["d", "--out", "o"], "hwangmod.annotate.cli"),
+    "annotate ui": (["d", "--images", "i", "--camera", "c"], "hwangmod.annotate.cli"),
     "mix": (["o", "--source", "a:b:1", "--total", "1"], "hwangmod.annotate.cli"),
     "split": (["d", "--split", "s", "--into", "a:50"], "hwangmod.annotate.cli"),
 }
@@ -133,6 +134,8 @@ BAD_INPUT = {
                            "--board must be COLSxROWS"),
     "annotate split": (["split", "{tmp}", "--split", "s", "--into", "a:b"], "--into parts are NAME:PERCENT, got 'a:b'"),
     "annotate mix": (["mix", "{tmp}/m", "--source", "bad", "--total", "3"], "--source must be DIR:SPLIT:WEIGHT"),
+    "annotate ui": (["annotate", "ui", "{tmp}/ds", "--images", "{tmp}/none", "--camera", "{tmp}/camera.json"],
+                    "none: image folder not found"),
 }
 
 

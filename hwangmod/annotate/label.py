@@ -12,6 +12,11 @@ appends it to ``<split>/<scene>`` with scene_camera, scene_gt, scene_gt_info, ma
 rebuilt for the scene (:mod:`hwangmod.bop.writer`), then the split summary. Depth: the sensor's 16-bit depth PNG (``--depth``, in units of
 camera.json's depth_scale), or else the rendered depth of the annotated fruit (0 elsewhere).
 Only annotated fruit are known: leaves in a real image are not masked out of mask_visib.
+
+:class:`Labeller` is the one implementation: ``annotate add`` and the browser UI (``annotate ui``,
+:mod:`hwangmod.annotate.session`) both solve and write through it. Each labelled image's source file name
+and pairs are kept in the scene's scene_labels.json (hwangmod's own file), so a label can be reloaded and
+edited; a re-labelled image keeps its im_id.
 """
 
 from __future__ import annotations

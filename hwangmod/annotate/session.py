@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from hwangmod.annotate import modelview
-from hwangmod.annotate.label import Labeller, find_labels, parse_instances, points_json
+from hwangmod.annotate.label import Labeller, find_labels, parse_instances
 from hwangmod.bop import jsonio
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import project_cam, transform
@@ -196,7 +196,3 @@ class LabelSession:
         r = self.views.render(o, mesh, self.lab.info[o], view)
         return {"obj_id": o, **r.pick(body.get("pixel"))}
 
-
-def instances_json(inst) -> list:
-    """The pairs of :func:`~hwangmod.annotate.label.parse_instances` as the API writes them."""
-    return points_json(inst)["instances"]
