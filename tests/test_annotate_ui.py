@@ -120,7 +120,7 @@ def served(tmp_path):
     dataset = tmp_path / "real"
     session = LabelSession(dataset, "train_real", ws["photos"], ws["camera"], MODELS)
     server = UIServer(session, "127.0.0.1", 0)
-    th = threading.Thread(target=server.serve_forever, daemon=True)
+    th = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
     th.start()
     yield {**ws, "dataset": dataset, "client": Client(server.url), "url": server.url, "root": tmp_path,
            "session": session}
@@ -178,6 +178,8 @@ def test_every_refusal_is_400_with_one_line_and_the_server_lives_on(served):
         ({"instances": []}, "needs \"image\""),
         ([1, 2], "must be a JSON object"),
     ]
+    images.save_rgb(served["photos"] / "small.png", np.zeros((240, 320, 3), np.uint8))
+    cases.append((body(X, uv, image="small.png"), "small.png: image is 320x240 but the camera is 640x480"))
     nan = body(X, uv)
     nan["instances"][0]["pairs"][0]["model"][0] = float("nan")
     cases.append((nan, "NaN or infinity"))
@@ -203,20 +205,24 @@ def test_every_refusal_is_400_with_one_line_and_the_server_lives_on(served):
     assert c.json("GET", "/api/config")[0] == 200
 
 
-@pytest.mark.parametrize("path", [
+OUTSIDE = [
     "/api/image/..%2Fsecret.txt", "/api/image/../secret.txt", "/api/image/%2E%2E%2F%2E%2E%2Fetc%2Fpasswd",
     "/api/image/notes.txt", "/api/image/missing.png", "/api/labels/..%2Fsecret.txt", "/api/labels/missing.png",
     "/static/..%2Fui.py", "/static/../ui.py", "/static/nope.js", "/api/model/7", "/api/model/..%2F..", "/api/nothing",
-    "/secret.txt", "/api/image/", "/api/image/photos%2F" + PHOTO,
-])
-def test_paths_outside_the_served_folders_are_404(served, path):
+    "/secret.txt", "/api/image/", "/api/image/photos%2F" + PHOTO, "/api/image/" + str(REPO / "README.md"),
+]
+
+
+def test_paths_outside_the_served_folders_are_404(served):
     c = served["client"]
-    code, b, ctype = c.request("GET", path)
-    assert code == 404 and ctype == "application/json" and "error" in json.loads(b), (path, b[:100])
-    assert b"outside the served folders" not in b
-    assert c.request("GET", "/static/app.js")[0] == 200  # still serving
-    code, b, _ = c.request("POST", path.replace("/api/image", "/api/solve"), raw=b"{}")
-    assert code in (404, 400)
+    for path in OUTSIDE:
+        code, b, ctype = c.request("GET", path)
+        assert code == 404 and ctype == "application/json" and "error" in json.loads(b), (path, b[:100])
+        assert b"outside the served folders" not in b
+        assert c.request("GET", "/static/app.js")[0] == 200  # still serving
+        for post in (path, path.replace("/api/image", "/api/solve")):
+            code, b, _ = c.request("POST", post, raw=b"{}")
+            assert code == 404, (post, b[:100])
 
 
 def test_page_files_are_served_from_the_package(served):

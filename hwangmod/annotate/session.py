@@ -25,6 +25,7 @@ import numpy as np
 from hwangmod.annotate import modelview
 from hwangmod.annotate.label import Labeller, find_labels, parse_instances
 from hwangmod.bop import jsonio
+from hwangmod.bop.images import header_size
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import project_cam, transform
 from hwangmod.raster import silhouette
@@ -118,6 +119,9 @@ class LabelSession:
 
     def _parse(self, body):
         name = self._image_name(body)
+        w, h = header_size(self.images_dir / name)
+        if (w, h) != (self.lab.W, self.lab.H):
+            raise HwangmodError(f"image is {w}x{h} but the camera is {self.lab.W}x{self.lab.H}", name)
         return name, parse_instances(body, name)
 
     def solve(self, body) -> dict:
