@@ -409,6 +409,8 @@ def _photo_click(d, uv):
     """Click where photo pixel uv is drawn now (the page's own image -> canvas map)."""
     left, top = _rect(d, "photo")
     cx, cy = d.execute_script("return window.hwangmodUI.toCanvas(arguments[0], arguments[1]);", float(uv[0]), float(uv[1]))
+    w, h = d.execute_script("const c = document.getElementById('photo'); return [c.clientWidth, c.clientHeight];")
+    assert 0 <= cx < w and 0 <= cy < h, "the point is outside the photo pane"
     _click_at(d, left + cx, top + cy)
 
 
@@ -427,10 +429,10 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     centre = photo_pixels(np.zeros((1, 3)), R, t)[0]
     left, top = _rect(d, "photo")
     cx, cy = d.execute_script("return window.hwangmodUI.toCanvas(arguments[0], arguments[1]);", *map(float, centre))
-    for _ in range(5):
+    for _ in range(7):
         ActionChains(d).scroll_from_origin(ScrollOrigin.from_viewport(int(left + cx), int(top + cy)), 0, -100).perform()
     zoom = d.execute_script(S + ".img.zoom")
-    assert zoom > 2.0
+    assert zoom > 3.5
     # turn the model a little (drag), back to a view whose visible side faces the photo's camera
     mleft, mtop = _rect(d, "modelMarks")
     yaw0 = d.execute_script(S + ".view.yaw")
@@ -441,17 +443,17 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     _wait_idle(d)
     view = d.execute_script(S + ".render.view")
     assert abs(view["yaw"] - yaw0) < 1e-9
-    # 8 pairs: a model point picked in the model pane, then its pixel clicked on the photo
+    # 10 pairs: a model point picked in the model pane, then its pixel clicked on the photo
     size = view["size"]
-    targets = [(0.5 + 0.16 * np.cos(a), 0.5 + 0.16 * np.sin(a)) for a in np.linspace(0, 2 * np.pi, 7)[:-1]]
-    targets += [(0.5, 0.5), (0.42, 0.6)]
+    targets = [(0.5 + 0.28 * np.cos(a), 0.5 + 0.28 * np.sin(a)) for a in np.linspace(0, 2 * np.pi, 9)[:-1]]
+    targets += [(0.5, 0.5), (0.6, 0.38)]  # 10 pairs, spread to the limb: a near-sphere's pose needs depth spread
     for k, (fx, fy) in enumerate(targets):
         _click_at(d, mleft + fx * size, mtop + fy * size)
         _wait_idle(d)
         X = d.execute_script(S + ".insts[0].mp[arguments[0]]", k)
         assert X is not None, f"pick {k} missed the model"
         if k == 0:  # the first image point goes somewhere wrong, then is dragged to its place
-            _photo_click(d, photo_pixels([X], R, t)[0] + [25, -18])
+            _photo_click(d, photo_pixels([X], R, t)[0] + [-12, 9])
             _wait_idle(d)
             a = d.execute_script("return window.hwangmodUI.toCanvas(...window.hwangmodUI.insts[0].px[0]);")
             b = d.execute_script("return window.hwangmodUI.toCanvas(arguments[0], arguments[1]);",
@@ -467,9 +469,11 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     np.testing.assert_allclose(px, photo_pixels(np.array(inst["mp"]), R, t), atol=0.5 / zoom + 1e-6)
     res = inst["result"]
     assert res is not None, inst["error"]
-    assert np.linalg.norm(np.array(res["t"]) - t) < 1.0 and rotation_angle_deg(np.array(res["R"]) @ R.T) < 1.0
+    dt, dr = np.linalg.norm(np.array(res["t"]) - t), rotation_angle_deg(np.array(res["R"]) @ R.T)
+    print(f"browser labelling: zoom {zoom:.2f}, pose error {dt:.3f} mm, {dr:.3f} deg, RMS {res['rms_px']:.3f} px")
+    assert dt < 1.0 and dr < 1.0
     assert "RMS" in d.find_element(By.ID, "solveLine").text
-    assert len(d.find_elements(By.CSS_SELECTOR, "#pairs tbody tr")) == 8
+    assert len(d.find_elements(By.CSS_SELECTOR, "#pairs tbody tr")) == 10
     # save (the key), validate, and the label equals annotate add's on the same pairs
     d.find_element(By.TAG_NAME, "body").send_keys("s")
     _wait_idle(d)
@@ -486,23 +490,23 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     other = tmp_path / "cli" / "real"
     add_image(other, "train_real", served["photos"] / PHOTO, served["camera"], pts, models=MODELS)
     _same_tree(served["dataset"] / "train_real", other / "train_real")
-    # reload: the saved label is back; delete pair 8 (select its row, Delete), save again in place
+    # reload: the saved label is back; delete pair 10 (select its row, Delete), save again in place
     d.refresh()
     _wait_idle(d)
     d.execute_script("window.hwangmodUI.loadImage(0)")
     _wait_idle(d)
-    assert len(d.execute_script(S + ".insts[0].px")) == 8 and d.execute_script(S + ".insts[0].result") is not None
+    assert len(d.execute_script(S + ".insts[0].px")) == 10 and d.execute_script(S + ".insts[0].result") is not None
     assert "labelled" in d.find_element(By.CSS_SELECTOR, "#images li").get_attribute("class")
-    d.find_elements(By.CSS_SELECTOR, "#pairs tbody tr")[7].click()
+    d.find_elements(By.CSS_SELECTOR, "#pairs tbody tr")[9].click()
     d.find_element(By.TAG_NAME, "body").send_keys("\ue017")  # Delete
     _wait_idle(d)
-    assert len(d.execute_script(S + ".insts[0].px")) == 7
+    assert len(d.execute_script(S + ".insts[0].px")) == 9
     d.find_element(By.ID, "save").click()
     _wait_idle(d)
     assert "saved train_real/000000 image 0" in d.find_element(By.ID, "status").text
     gt = jsonio.load_scene_gt(served["dataset"] / "train_real" / "000000" / "scene_gt.json")
     assert list(gt) == [0] and np.linalg.norm(gt[0][0]["cam_t_m2c"] - t) < 1.0
-    assert len(jsonio.load_json(served["dataset"] / "train_real" / "000000" / "scene_labels.json")["0"]["instances"][0]["pairs"]) == 7
+    assert len(jsonio.load_json(served["dataset"] / "train_real" / "000000" / "scene_labels.json")["0"]["instances"][0]["pairs"]) == 9
     # a second fruit (key a) of the other class: the model pane shows obj 2; then removed again
     d.find_element(By.TAG_NAME, "body").send_keys("a")
     _wait_idle(d)

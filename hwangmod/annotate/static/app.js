@@ -185,7 +185,8 @@ function drawMarks() {
   inst.mp.forEach((X, k) => {
     if (X == null) return;
     const p = S.projectModel(X); if (!p) return;
-    marker(ctx, p[0] + 0.5, p[1] + 0.5, k + 1, col, S.sel && S.sel.k === k);
+    const f = n / S.render.view.size; // a half-size render while turning is shown at full size
+    marker(ctx, (p[0] + 0.5) * f, (p[1] + 0.5) * f, k + 1, col, S.sel && S.sel.k === k);
   });
 }
 
@@ -262,8 +263,9 @@ async function updateModel() {
   if (modelBusy) { modelAgain = true; return; }
   modelBusy = true;
   const v = S.view, obj = inst.obj_id;
+  const size = mdrag && mdrag.moved ? 32 * Math.round(v.size / 64) : v.size; // half size while turning: faster
   try {
-    const r = await api("GET", `/api/model/${obj}?yaw=${v.yaw}&pitch=${v.pitch}&zoom=${v.zoom}&size=${v.size}`);
+    const r = await api("GET", `/api/model/${obj}?yaw=${v.yaw}&pitch=${v.pitch}&zoom=${v.zoom}&size=${size}`);
     r.obj_id = obj;
     await new Promise((ok) => { modelImg.onload = ok; modelImg.onerror = ok; modelImg.src = r.png; });
     S.render = r;
@@ -290,11 +292,12 @@ window.addEventListener("mousemove", (e) => {
 window.addEventListener("mouseup", async (e) => {
   if (!mdrag) return;
   const d = mdrag; mdrag = null;
-  if (d.moved || e.target !== marks) return;
+  if (d.moved) { updateModel(); return; } // the full-size render of the final view
+  if (e.target !== marks) return;
   const rect = marks.getBoundingClientRect();
   const x = Math.floor(e.clientX - rect.left), y = Math.floor(e.clientY - rect.top); // view pixel i covers [i, i+1)
   const inst = activeInst(), r = S.render;
-  if (!inst || !r || r.obj_id !== inst.obj_id) return;
+  if (!inst || !r || r.obj_id !== inst.obj_id || r.view.size !== S.view.size) return;
   try {
     const p = await api("POST", "/api/pick", { obj_id: inst.obj_id, view: r.view, pixel: [x, y] });
     const k = S.sel && S.sel.kind !== "px" && inst.mp[S.sel.k] == null ? S.sel.k : firstFree(inst.mp);
