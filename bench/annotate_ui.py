@@ -2,7 +2,8 @@
 
 The workspace is the browser test's (tests/test_annotate_ui.py): a 640x480 raster photo of obj 1 through a
 distorted camera. Each request is timed RUNS times, client side (urllib, one connection per request):
-images list, solve (8 pairs, with the overlay), a model view of 384 px at a new angle (not cached), a pick
+images list, solve (8 pairs, with the overlay), a model view of 384 px at a new angle (not cached) and
+the half-size view the page asks for while the model is being turned, a pick
 in the last view (cached), a save (re-saving the same photo: the whole scene is rewritten).
 Run: .venv/bin/python bench/annotate_ui.py
 """
@@ -41,6 +42,7 @@ def main() -> None:
             "GET /api/images": lambda k: c.json("GET", "/api/images"),
             "POST /api/solve (8 pairs)": lambda k: c.json("POST", "/api/solve", b),
             "GET /api/model (384 px, new view)": lambda k: c.json("GET", f"/api/model/1?yaw={10 + 7 * k}&size=384"),
+            "GET /api/model (192 px, while turning)": lambda k: c.json("GET", f"/api/model/1?yaw={11 + 7 * k}&size=192"),
             "POST /api/pick (cached view)": lambda k: c.json("POST", "/api/pick", {"obj_id": 1, "view": {"yaw": 10 + 7 * (RUNS - 1), "size": 384}, "pixel": [192, 192]}),
             "POST /api/save (re-save)": lambda k: c.json("POST", "/api/save", b),
         }
