@@ -233,6 +233,10 @@ def test_page_files_are_served_from_the_package(served):
         code, b, ctype = c.request("GET", f"/static/{name}")
         assert code == 200 and kind in ctype and b == (REPO / "hwangmod" / "annotate" / "static" / name).read_bytes()
     assert b"http://" not in (REPO / "hwangmod" / "annotate" / "static" / "app.js").read_bytes()  # nothing fetched
+    import tomllib
+
+    data = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["hwangmod.annotate"]
+    assert data == ["static/*"]  # the page ships with the package
 
 
 def _ray_hit(mesh, K_, R, t, i, j):
