@@ -429,6 +429,7 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     _wait_idle(d)
     assert d.find_element(By.ID, "imageName").text.startswith(PHOTO)
     S = "return window.hwangmodUI"
+    zoom0 = d.execute_script(S + ".img.zoom")
     # zoom the photo in around the fruit (wheel), so a click is a quarter pixel or finer
     centre = photo_pixels(np.zeros((1, 3)), R, t)[0]
     left, top = _rect(d, "photo")
@@ -482,6 +483,8 @@ def test_label_a_photo_in_the_browser(served, browser, tmp_path):
     d.find_element(By.TAG_NAME, "body").send_keys("s")
     _wait_idle(d)
     assert "saved train_real/000000 image 0" in d.find_element(By.ID, "status").text
+    d.find_element(By.TAG_NAME, "body").send_keys("0")  # zoom to fit again
+    assert abs(d.execute_script(S + ".img.zoom") - zoom0) < 1e-9
     shot = tmp_path / "annotate_ui.png"  # the page with the overlay
     d.save_screenshot(str(shot))
     assert cv2.imread(str(shot)).shape[:2] == tuple(d.execute_script("return [window.innerHeight, window.innerWidth]"))
