@@ -16,6 +16,15 @@ DEVICES = ("auto", "cpu", "cuda", "optix")
 AUTO_ORDER = ("OPTIX", "CUDA")
 
 
+def nvidia_driver_present() -> bool:
+    """An NVIDIA driver on this machine (its device node or libcuda)? Without one ``auto`` does not ask
+    Cycles, which would log "CUEW initialization failed" on every CPU-only machine."""
+    import ctypes.util
+    from pathlib import Path
+
+    return Path("/dev/nvidiactl").exists() or ctypes.util.find_library("cuda") is not None
+
+
 def _gpus(prefs, kind: str) -> list:
     try:
         prefs.compute_device_type = kind
@@ -34,7 +43,8 @@ def select_device(bpy, want: str = "auto") -> str:
         sc.cycles.device = "CPU"
         return "CPU"
     prefs = bpy.context.preferences.addons["cycles"].preferences
-    for kind in AUTO_ORDER if want == "auto" else (want.upper(),):
+    kinds = (AUTO_ORDER if nvidia_driver_present() else ()) if want == "auto" else (want.upper(),)
+    for kind in kinds:
         gpus = _gpus(prefs, kind)
         if gpus:
             for d in prefs.devices:
