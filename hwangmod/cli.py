@@ -19,6 +19,7 @@ from hwangmod import __version__, stats
 from hwangmod.annotate import cli as annotate_cli
 from hwangmod.errors import HwangmodError
 from hwangmod.evaluate import cli as evaluate_cli
+from hwangmod.export import cli as export_cli
 from hwangmod.farm import cli as farm_cli
 from hwangmod.mesh import cli as mesh_cli
 from hwangmod.pose import cli as pose_cli
@@ -41,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     track_cli.add_parser(sub)
     pose_cli.add_parser(sub)
     annotate_cli.add_parser(sub)
+    export_cli.add_parser(sub)
     sub.metavar = "{" + ",".join(sub.choices) + "}"  # names the commands in usage and in parse errors
     return ap
 

@@ -40,7 +40,7 @@ class BopDataset:
         self.root, self.split, self.size, self.masks, self.cache = root, split, size, masks, cache
         self._cache: dict[int, np.ndarray] = {}
         self.items = []
-        classes = None if classes is None else set(int(c) for c in classes)
+        classes = class_filter(classes)
         for sid in dl.scene_ids(split):
             if scenes is not None and sid not in scenes:
                 continue
@@ -48,9 +48,8 @@ class BopDataset:
             sc = load_scene(sl)
             cams, sgt, info = sc.camera, sc.gt, sc.gt_info
             for im in sc.im_ids:
-                keep = [g for g, (e, i) in enumerate(zip(sgt[im], info[im]))
-                        if i["visib_fract"] >= min_visib_fract and (classes is None or e["obj_id"] in classes)]
-                if skip_empty and not any(info[im][g]["visib_fract"] > 0 for g in keep):
+                keep = keep_instances(sgt[im], info[im], min_visib_fract, classes)
+                if skip_empty and is_empty(info[im], keep):
                     continue
                 self.items.append((sl, im, cams[im], [sgt[im][g] for g in keep], [info[im][g] for g in keep], keep))
         if not self.items:
@@ -63,9 +62,7 @@ class BopDataset:
         if idx in self._cache:
             return self._cache[idx]
         sl, im = self.items[idx][:2]
-        rgb = images.load_rgb(sl.find_rgb(im))
-        if self.size is not None and (rgb.shape[1], rgb.shape[0]) != tuple(self.size):
-            rgb = cv2.resize(rgb, tuple(self.size), interpolation=cv2.INTER_AREA)
+        rgb = resize_rgb(images.load_rgb(sl.find_rgb(im)), self.size)
         if self.cache:
             self._cache[idx] = rgb
         return rgb
@@ -73,59 +70,97 @@ class BopDataset:
     def __getitem__(self, idx: int) -> dict:
         sl, im, cam, gts, infos, gt_ids = self.items[idx]
         rgb = self._image(idx)
-        W0 = H0 = None
-        K = cam["cam_K"]
-        sx = sy = 1.0
+        orig = None
         if self.size is not None:
-            from hwangmod.bop.images import header_size
-
-            W0, H0 = header_size(sl.find_rgb(im))
-            sx, sy = self.size[0] / W0, self.size[1] / H0
-            K = scale_intrinsics(K, sx, sy)
-
-        def box(b):
-            if b[0] == -1 and b[2] == -1:
-                return [0.0, 0.0, 0.0, 0.0]
-            x0, y0, x1, y1 = b[0], b[1], b[0] + b[2] + 1, b[1] + b[3] + 1  # pixel edges
-            return [x0 * sx, y0 * sy, x1 * sx, y1 * sy]
-
-        out = {
-            "image": rgb, "K": K, "scene_id": sl.scene_id, "im_id": im, "gt_ids": np.array(gt_ids, int),
-            "obj_ids": np.array([g["obj_id"] for g in gts], int),
-            "boxes": np.array([box(i["bbox_obj"]) for i in infos], float).reshape(-1, 4),
-            "boxes_visib": np.array([box(i["bbox_visib"]) for i in infos], float).reshape(-1, 4),
-            "R": np.array([g["cam_R_m2c"] for g in gts], float).reshape(-1, 3, 3),
-            "t": np.array([g["cam_t_m2c"] for g in gts], float).reshape(-1, 3),
-            "visib_fract": np.array([i["visib_fract"] for i in infos], float),
-        }
+            orig = images.header_size(sl.find_rgb(im))
+        masks = None
         if self.masks:
-            ms, vs = [], []
-            for g in gt_ids:
-                m, v = images.load_mask(sl.mask(im, g)), images.load_mask(sl.mask_visib(im, g))
-                if self.size is not None:
-                    m = cv2.resize(m.view(np.uint8), tuple(self.size), interpolation=cv2.INTER_NEAREST) > 0
-                    v = cv2.resize(v.view(np.uint8), tuple(self.size), interpolation=cv2.INTER_NEAREST) > 0
-                ms.append(m)
-                vs.append(v)
-            shape = rgb.shape[:2]
-            out["masks"] = np.array(ms, bool).reshape(-1, *shape)
-            out["masks_visib"] = np.array(vs, bool).reshape(-1, *shape)
-        return out
+            masks = [(images.load_mask(sl.mask(im, g)), images.load_mask(sl.mask_visib(im, g))) for g in gt_ids]
+        return build_item(rgb, orig, self.size, cam, gts, infos, gt_ids, sl.scene_id, im, masks)
 
     def to_torch(self, item: dict) -> dict:
         """Image as a float CHW tensor in [0, 1], the rest as tensors (needs hwangmod[train])."""
-        from hwangmod.errors import require
+        return to_torch(item)
 
-        torch = require("torch", "train")
-        out = {}
-        for k, v in item.items():
-            if k == "image":
-                out[k] = torch.from_numpy(np.ascontiguousarray(v.transpose(2, 0, 1))).float() / 255.0
-            elif isinstance(v, np.ndarray):
-                out[k] = torch.from_numpy(v)
-            else:
-                out[k] = v
-        return out
+
+def class_filter(classes) -> set[int] | None:
+    """The ``classes`` filter (obj_ids) as a set, None for all."""
+    return None if classes is None else set(int(c) for c in classes)
+
+
+def keep_instances(gts: list[dict], infos: list[dict], min_visib_fract: float, classes: set[int] | None) -> list[int]:
+    """The gt_ids a dataset item keeps: ``visib_fract >= min_visib_fract`` and obj_id in ``classes``."""
+    return [g for g, (e, i) in enumerate(zip(gts, infos))
+            if i["visib_fract"] >= min_visib_fract and (classes is None or e["obj_id"] in classes)]
+
+
+def is_empty(infos: list[dict], keep: list[int]) -> bool:
+    """True when none of the kept instances has a visible pixel (``skip_empty`` drops such images)."""
+    return not any(infos[g]["visib_fract"] > 0 for g in keep)
+
+
+def resize_rgb(rgb: np.ndarray, size) -> np.ndarray:
+    """``rgb`` resized to ``size`` = (W, H) with INTER_AREA (as it is when already that size or None)."""
+    if size is not None and (rgb.shape[1], rgb.shape[0]) != tuple(size):
+        rgb = cv2.resize(rgb, tuple(size), interpolation=cv2.INTER_AREA)
+    return rgb
+
+
+def build_item(rgb, orig_size, size, cam: dict, gts: list[dict], infos: list[dict], gt_ids, scene_id: int, im_id: int,
+               masks=None) -> dict:
+    """One dataset item (the dict the module docstring describes) from the image ``rgb`` (already resized
+    to ``size``), ``orig_size`` = (W0, H0) of the file (needed when ``size`` is given), the camera entry and
+    the kept instances' scene_gt / gt_info entries; ``masks``: [(amodal, visible) bool arrays] at full size."""
+    K = cam["cam_K"]
+    sx = sy = 1.0
+    if size is not None:
+        W0, H0 = orig_size
+        sx, sy = size[0] / W0, size[1] / H0
+        K = scale_intrinsics(K, sx, sy)
+
+    def box(b):
+        if b[0] == -1 and b[2] == -1:
+            return [0.0, 0.0, 0.0, 0.0]
+        x0, y0, x1, y1 = b[0], b[1], b[0] + b[2] + 1, b[1] + b[3] + 1  # pixel edges
+        return [x0 * sx, y0 * sy, x1 * sx, y1 * sy]
+
+    out = {
+        "image": rgb, "K": K, "scene_id": scene_id, "im_id": im_id, "gt_ids": np.array(gt_ids, int),
+        "obj_ids": np.array([g["obj_id"] for g in gts], int),
+        "boxes": np.array([box(i["bbox_obj"]) for i in infos], float).reshape(-1, 4),
+        "boxes_visib": np.array([box(i["bbox_visib"]) for i in infos], float).reshape(-1, 4),
+        "R": np.array([g["cam_R_m2c"] for g in gts], float).reshape(-1, 3, 3),
+        "t": np.array([g["cam_t_m2c"] for g in gts], float).reshape(-1, 3),
+        "visib_fract": np.array([i["visib_fract"] for i in infos], float),
+    }
+    if masks is not None:
+        ms, vs = [], []
+        for m, v in masks:
+            if size is not None:
+                m = cv2.resize(m.view(np.uint8), tuple(size), interpolation=cv2.INTER_NEAREST) > 0
+                v = cv2.resize(v.view(np.uint8), tuple(size), interpolation=cv2.INTER_NEAREST) > 0
+            ms.append(m)
+            vs.append(v)
+        shape = rgb.shape[:2]
+        out["masks"] = np.array(ms, bool).reshape(-1, *shape)
+        out["masks_visib"] = np.array(vs, bool).reshape(-1, *shape)
+    return out
+
+
+def to_torch(item: dict) -> dict:
+    """Image as a float CHW tensor in [0, 1], the rest as tensors (needs hwangmod[train])."""
+    from hwangmod.errors import require
+
+    torch = require("torch", "train")
+    out = {}
+    for k, v in item.items():
+        if k == "image":
+            out[k] = torch.from_numpy(np.ascontiguousarray(v.transpose(2, 0, 1))).float() / 255.0
+        elif isinstance(v, np.ndarray):
+            out[k] = torch.from_numpy(v)
+        else:
+            out[k] = v
+    return out
 
 
 class MixedDataset:

@@ -1,0 +1,124 @@
+"""``hwangmod export coco``: one COCO instances file per split, in COCO's own layout.
+
+::
+
+    OUT/annotations/instances_S.json   images, annotations, categories (ripe id 1, unripe id 2)
+    OUT/S/KEY.jpg                      the images (copied, or hard-linked with ``link``); file_name = KEY.jpg
+
+Per annotation: ``segmentation`` of the **visible** mask — polygons on pixel edges
+(:func:`polygons.edge_polygons`; holes filled, the only loss) or, with ``seg="rle"``, compressed RLE (exact;
+Detectron2 then needs ``INPUT.MASK_FORMAT = "bitmask"``); ``bbox`` the visible box ``[x, y, w, h]`` float with
+COCO's ``w = x2 - x1 + 1``; ``area`` the visible pixel count; ``obj_id``, ``gt_id``, ``visib_fract``.
+Category ids are the paper's class index + 1, so a contiguous mapping of sorted ids gives ripe 0, unripe 1.
+
+Low visibility (``visib_fract < 0.1``, :data:`hwangmod.bop.coco.IGNORE_VISIB_FRACT`), by ``ignore``:
+``crowd`` (default) writes ``iscrowd = 1`` — Detectron2's mapper drops crowd instances from training,
+MMDetection makes them ignore regions, COCOeval never counts them; ``flag`` writes ``iscrowd = 0`` and
+``"ignore": 1`` (the BOP toolkit's scene_gt_coco rule; MMDetection skips them, but Detectron2's
+``load_coco_json`` asserts ``ignore == 0`` and refuses the file); ``drop`` leaves them out.
+``amodal`` adds ``segmentation_amodal`` (RLE of the in-image amodal mask) and ``bbox_amodal`` (from
+``bbox_obj``, may extend past the image); ``pose`` adds ``cam_R_m2c`` (row-major), ``cam_t_m2c`` (mm) per
+annotation and ``cam_K``, ``depth_scale`` per image. Loaders ignore keys they do not know.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from pycocotools import mask as mask_util
+
+from hwangmod.atomic import write_text_atomic
+from hwangmod.bop import images
+from hwangmod.bop.coco import IGNORE_VISIB_FRACT
+from hwangmod.classes import CLASS_ORDER
+from hwangmod.errors import HwangmodError
+from hwangmod.export import common
+from hwangmod.export.polygons import edge_polygons
+
+SEG_KINDS = ("polygon", "rle")
+IGNORE_MODES = ("crowd", "flag", "drop")
+ANNOTATIONS = "annotations"
+
+
+def instances_file(split: str) -> str:
+    return f"instances_{split}.json"
+
+
+def categories() -> list[dict]:
+    return [{"id": i + 1, "name": n, "supercategory": "citrus"} for i, n in enumerate(CLASS_ORDER)]
+
+
+def rle(mask: np.ndarray) -> dict:
+    """Compressed COCO RLE {"size": [H, W], "counts": str} of a bool mask."""
+    r = mask_util.encode(np.asfortranarray(np.asarray(mask, np.uint8)))
+    return {"size": [int(v) for v in r["size"]], "counts": r["counts"].decode("ascii")}
+
+
+def _annotation(rec, inst, src, ann_id: int, image_id: int, seg: str, ignore: str, amodal: bool, pose: bool):
+    low = inst.visib_fract < IGNORE_VISIB_FRACT
+    if low and ignore == "drop":
+        return None
+    x1, y1, x2, y2 = common.visible_box(inst.info)
+    mv = images.load_mask(rec.layout.mask_visib(rec.im_id, inst.gt_id))
+    if seg == "rle":
+        segm = rle(mv)
+    else:
+        segm = edge_polygons(mv[y1:y2, x1:x2], offset=(x1, y1))
+    a = {"id": ann_id, "image_id": image_id, "category_id": src.class_index(inst.obj_id) + 1,
+         "segmentation": segm, "area": int(inst.info["px_count_visib"]),
+         "bbox": [float(x1), float(y1), float(x2 - x1), float(y2 - y1)],
+         "iscrowd": int(low and ignore == "crowd"),
+         "obj_id": inst.obj_id, "gt_id": inst.gt_id, "visib_fract": inst.visib_fract}
+    if ignore == "flag":
+        a["ignore"] = int(low)
+    if amodal:
+        a["segmentation_amodal"] = rle(images.load_mask(rec.layout.mask(rec.im_id, inst.gt_id)))
+        bx, by, bw, bh = (int(v) for v in inst.info["bbox_obj"])
+        a["bbox_amodal"] = [float(bx), float(by), float(bw + 1), float(bh + 1)]
+    if pose:
+        a["cam_R_m2c"] = [float(v) for v in np.asarray(inst.gt["cam_R_m2c"], float).ravel()]
+        a["cam_t_m2c"] = [float(v) for v in np.asarray(inst.gt["cam_t_m2c"], float).ravel()]
+    return a
+
+
+def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "crowd", min_visib: float = 0.0,
+                amodal: bool = False, pose: bool = False, link: bool = False, force: bool = False) -> dict:
+    """Write ``OUT/annotations/instances_<split>.json`` and the images of each split; returns counts."""
+    if seg not in SEG_KINDS:
+        raise HwangmodError(f"--seg must be one of {', '.join(SEG_KINDS)}, got {seg!r}")
+    if ignore not in IGNORE_MODES:
+        raise HwangmodError(f"--ignore must be one of {', '.join(IGNORE_MODES)}, got {ignore!r}")
+    src = common.Source(dataset, splits, need_masks=True)
+    out = common.prepare_out(out, (ANNOTATIONS, *src.splits), force, src.dl.root)
+    (out / ANNOTATIONS).mkdir(exist_ok=True)
+    counts = {}
+    bar = common.progress(None, "coco")
+    for split in src.splits:
+        (out / split).mkdir(exist_ok=True)
+        doc = {"info": {"description": f"{src.dl.root.name} {split}, exported by hwangmod", "version": "1.0"},
+               "licenses": [], "categories": categories(), "images": [], "annotations": []}
+        for s, sid in src.scenes:
+            if s != split:
+                continue
+            for rec in src.images(split, sid):
+                rgb = rec.rgb
+                name = f"{rec.key}{rgb.suffix}"
+                common.place(rgb, out / split / name, link)
+                W, H = images.header_size(rgb)
+                image_id = len(doc["images"]) + 1
+                im = {"id": image_id, "file_name": name, "width": W, "height": H,
+                      "scene_id": rec.scene_id, "im_id": rec.im_id}
+                if pose:
+                    im["cam_K"] = [float(v) for v in np.asarray(rec.camera["cam_K"], float).ravel()]
+                    im["depth_scale"] = float(rec.camera["depth_scale"])
+                doc["images"].append(im)
+                for inst in rec.instances(min_visib):
+                    a = _annotation(rec, inst, src, len(doc["annotations"]) + 1, image_id, seg, ignore, amodal, pose)
+                    if a is not None:
+                        doc["annotations"].append(a)
+                bar.update(1)
+        write_text_atomic(out / ANNOTATIONS / instances_file(split), json.dumps(doc, separators=(",", ":")))
+        counts[split] = {"images": len(doc["images"]), "annotations": len(doc["annotations"])}
+    bar.close()
+    return counts

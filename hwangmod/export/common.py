@@ -1,0 +1,205 @@
+"""What every exporter shares: which scenes and images, the train/val assignment by scene, the output
+folder rule (empty, or ``--force``), copying or linking files, and the instances an export keeps.
+
+An image's export name (its *key*) is ``<split>_<scene_id:06d>_<im_id:06d>``: unique over a dataset, no dots
+(WebDataset keys end at the first dot), and it names the source image. Boxes follow :mod:`hwangmod.boxes`;
+``visible_box`` turns BOP's ``bbox_visib`` into the pixel-edge box ``[x1, y1, x2, y2]`` (``x2 = x + w + 1``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from hwangmod.bop import layout
+from hwangmod.bop.dataset import SceneData, dataset_classes, load_scene
+from hwangmod.classes import ClassMap
+from hwangmod.errors import HwangmodError
+
+TRAIN, VAL = "train", "val"
+
+
+@dataclass(frozen=True)
+class Instance:
+    """One GT instance of an image: its gt_id, scene_gt entry and scene_gt_info entry."""
+
+    gt_id: int
+    gt: dict
+    info: dict
+
+    @property
+    def obj_id(self) -> int:
+        return int(self.gt["obj_id"])
+
+    @property
+    def visib_fract(self) -> float:
+        return float(self.info["visib_fract"])
+
+
+@dataclass(frozen=True)
+class ImageRecord:
+    """One image of a scene with its annotations (a view over :class:`SceneData`)."""
+
+    split: str
+    scene: SceneData
+    im_id: int
+
+    @property
+    def layout(self) -> layout.SceneLayout:
+        return self.scene.layout
+
+    @property
+    def scene_id(self) -> int:
+        return self.scene.layout.scene_id
+
+    @property
+    def key(self) -> str:
+        return image_key(self.split, self.scene_id, self.im_id)
+
+    @property
+    def camera(self) -> dict:
+        return self.scene.camera[self.im_id]
+
+    @property
+    def rgb(self) -> Path:
+        return self.layout.find_rgb(self.im_id)
+
+    def instances(self, min_visib: float = 0.0) -> list[Instance]:
+        """Instances with at least one visible pixel and ``visib_fract >= min_visib``, in gt_id order."""
+        out = []
+        for g, (e, i) in enumerate(zip(self.scene.gt[self.im_id], self.scene.gt_info[self.im_id])):
+            if i["px_count_visib"] > 0 and i["visib_fract"] >= min_visib:
+                out.append(Instance(g, e, i))
+        return out
+
+
+def image_key(split: str, scene_id: int, im_id: int) -> str:
+    return f"{split}_{layout.scene_name(scene_id)}_{int(im_id):06d}"
+
+
+def visible_box(info: dict) -> tuple[int, int, int, int]:
+    """BOP ``bbox_visib`` ``[x, y, w, h]`` (w = x2 - x1) as the pixel-edge box (x1, y1, x2 + 1, y2 + 1)."""
+    x, y, w, h = (int(v) for v in info["bbox_visib"])
+    return x, y, x + w + 1, y + h + 1
+
+
+class Source:
+    """A dataset opened for export: its layout, classes and the (split, scene_id) pairs selected."""
+
+    def __init__(self, dataset, splits=None, need_masks: bool = True):
+        self.dl = layout.DatasetLayout(dataset)
+        self.splits = self.dl.select_splits(splits)
+        self.classes: ClassMap = dataset_classes(self.dl.root)
+        self.scenes = [(s, sid) for s in self.splits for sid in self.dl.scene_ids(s)]
+        if need_masks:
+            for s, sid in self.scenes:
+                sl = self.dl.scene(s, sid)
+                for kind in (layout.MASK_DIR, layout.MASK_VISIB_DIR):
+                    if not sl.image_dir(kind).is_dir():
+                        raise HwangmodError(f"no {kind}/ folder: this export needs the dataset's masks", sl.dir)
+
+    def load(self, split: str, scene_id: int) -> SceneData:
+        sc = load_scene(self.dl.scene(split, scene_id))
+        if sc.gt_info is None:  # pragma: no cover - load_scene raises for a missing file
+            raise HwangmodError("scene_gt_info is missing", sc.layout.dir)
+        return sc
+
+    def images(self, split: str, scene_id: int) -> list[ImageRecord]:
+        sc = self.load(split, scene_id)
+        return [ImageRecord(split, sc, im) for im in sc.im_ids]
+
+    def class_index(self, obj_id: int) -> int:
+        c = self.classes.index(obj_id)
+        if c < 0:
+            raise HwangmodError(f"obj_id {obj_id} has no class (see classes.json)", self.dl.root)
+        return c
+
+    def count_images(self) -> int:
+        return sum(len(self.load(s, sid).im_ids) for s, sid in self.scenes)
+
+
+def assign_parts(scenes, holdout: float, seed: int) -> dict[tuple[str, int], str]:
+    """{(split, scene_id): "train" | "val"}: a seeded ``holdout`` fraction of the scenes (rounded, at least
+    one when holdout > 0 and there are two scenes or more) goes to val. Whole scenes, never single images,
+    so the views of one scene never straddle the two parts."""
+    if not 0.0 <= holdout < 1.0:
+        raise HwangmodError(f"the held-out fraction must be in [0, 1), got {holdout}")
+    scenes = list(scenes)
+    n_val = int(round(holdout * len(scenes)))
+    if holdout > 0 and n_val == 0 and len(scenes) >= 2:
+        n_val = 1
+    order = np.random.default_rng(seed).permutation(len(scenes))
+    val = {scenes[i] for i in order[:n_val]}
+    return {sc: (VAL if sc in val else TRAIN) for sc in scenes}
+
+
+def prepare_out(out, owned, force: bool, dataset: Path) -> Path:
+    """Create ``out``; refuse a folder that is not empty unless ``force``, which first removes the entries
+    ``owned`` (the names this exporter writes at the top of ``out``) and keeps anything else."""
+    out = Path(out)
+    ds = Path(dataset).resolve()
+    if out.resolve() == ds or ds in out.resolve().parents:
+        raise HwangmodError("the output folder must not be the dataset or inside it", out)
+    if out.exists() and not out.is_dir():
+        raise HwangmodError("output exists and is not a folder", out)
+    if out.is_dir() and any(out.iterdir()):
+        if not force:
+            raise HwangmodError("output folder is not empty (use --force to overwrite it)", out)
+        for name in owned:
+            p = out / name
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            elif p.exists() or p.is_symlink():
+                p.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def place(src: Path, dst: Path, link: bool) -> None:
+    """Copy ``src`` to ``dst``, or with ``link`` hard-link it (a symlink to its absolute path where a hard
+    link is impossible, e.g. across file systems)."""
+    if link:
+        try:
+            os.link(src, dst)
+            return
+        except OSError:
+            os.symlink(Path(src).resolve(), dst)
+            return
+    shutil.copyfile(src, dst)
+
+
+def progress(total: int, desc: str):
+    """A tqdm bar on stderr when it is a terminal (images done, images/s, ETA), else a silent counter."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="img", disable=not sys.stderr.isatty(), leave=False)
+
+
+def yaml_scalar(v) -> str:
+    """A YAML 1.1 scalar that PyYAML reads back as the same value: floats always carry a dot and, with an
+    exponent, its sign (``1e-05`` would load as a string), via repr so they round-trip exactly."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        s = repr(float(v))
+        if s in ("inf", "-inf", "nan"):
+            return {"inf": ".inf", "-inf": "-.inf", "nan": ".nan"}[s]
+        mant, _, exp = s.partition("e")
+        if "." not in mant:
+            mant += ".0"
+        return f"{mant}e{exp}" if exp else mant
+    s = str(v)
+    return s if s.replace("_", "").replace("-", "").isalnum() else '"' + s.replace('"', '\\"') + '"'
+
+
+def yaml_value(v) -> str:
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(yaml_scalar(x) for x in v) + "]"
+    return yaml_scalar(v)
