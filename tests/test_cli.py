@@ -35,12 +35,14 @@ TOP_COMMANDS = [
     ("annotate", "label real images with solvePnP poses"),
     ("mix", "a split mixed from several sources by ratio (e.g. virtual 7 : real 3)"),
     ("split", "divide a split's scenes into parts (e.g. train:80 val:20)"),
+    ("export", "a BOP dataset as YOLO, COCO, Linemod or WebDataset shards"),
 ]
 # Every runnable command path (top-level commands and their verbs).
 COMMAND_PATHS = [
     "mesh", "mesh prepare", "mesh citrus", "mesh leaf", "mesh branch", "render", "validate", "stats",
     "jobs", "jobs status", "merge", "eval", "eval poses", "eval ripeness", "eval tracking", "track",
     "train", "predict", "e2e", "calibrate", "annotate", "annotate add", "annotate check", "mix", "split",
+    "export", "export yolo", "export coco", "export linemod", "export webdataset",
 ]
 
 
@@ -101,6 +103,8 @@ LEAVES = {
     "annotate check": (["d", "--out", "o"], "hwangmod.annotate.cli"),
     "mix": (["o", "--source", "a:b:1", "--total", "1"], "hwangmod.annotate.cli"),
     "split": (["d", "--split", "s", "--into", "a:50"], "hwangmod.annotate.cli"),
+    "export yolo": (["d", "o"], "hwangmod.export.cli"), "export coco": (["d", "o"], "hwangmod.export.cli"),
+    "export linemod": (["d", "o"], "hwangmod.export.cli"), "export webdataset": (["d", "o"], "hwangmod.export.cli"),
 }
 
 
@@ -133,6 +137,7 @@ BAD_INPUT = {
                            "--board must be COLSxROWS"),
     "annotate split": (["split", "{tmp}", "--split", "s", "--into", "a:b"], "--into parts are NAME:PERCENT, got 'a:b'"),
     "annotate mix": (["mix", "{tmp}/m", "--source", "bad", "--total", "3"], "--source must be DIR:SPLIT:WEIGHT"),
+    "export": (["export", "yolo", "{tmp}/none", "{tmp}/out"], "none: dataset folder not found"),
 }
 
 
