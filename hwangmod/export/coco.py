@@ -34,6 +34,7 @@ from hwangmod.bop.coco import IGNORE_VISIB_FRACT
 from hwangmod.classes import CLASS_ORDER
 from hwangmod.errors import HwangmodError
 from hwangmod.export import common
+from hwangmod.export.masks import VisibleMasks
 from hwangmod.export.polygons import edge_polygons
 
 SEG_KINDS = ("polygon", "rle")
@@ -55,16 +56,16 @@ def rle(mask: np.ndarray) -> dict:
     return {"size": [int(v) for v in r["size"]], "counts": r["counts"].decode("ascii")}
 
 
-def _annotation(rec, inst, src, ann_id: int, image_id: int, seg: str, ignore: str, amodal: bool, pose: bool):
+def _annotation(rec, inst, src, vm: VisibleMasks, ann_id: int, image_id: int, seg: str, ignore: str, amodal: bool,
+                pose: bool):
     low = inst.visib_fract < IGNORE_VISIB_FRACT
     if low and ignore == "drop":
         return None
     x1, y1, x2, y2 = common.visible_box(inst.info)
-    mv = images.load_mask(rec.layout.mask_visib(rec.im_id, inst.gt_id))
     if seg == "rle":
-        segm = rle(mv)
+        segm = vm.rle(rec.im_id, inst)
     else:
-        segm = edge_polygons(mv[y1:y2, x1:x2], offset=(x1, y1))
+        segm = edge_polygons(*vm.crop(rec.im_id, inst))
     a = {"id": ann_id, "image_id": image_id, "category_id": src.class_index(inst.obj_id) + 1,
          "segmentation": segm, "area": int(inst.info["px_count_visib"]),
          "bbox": [float(x1), float(y1), float(x2 - x1), float(y2 - y1)],
@@ -101,7 +102,9 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
         for s, sid in src.scenes:
             if s != split:
                 continue
-            for rec in src.images(split, sid):
+            recs = src.images(split, sid)
+            vm = VisibleMasks(recs[0].scene) if recs else None
+            for rec in recs:
                 rgb = rec.rgb
                 name = f"{rec.key}{rgb.suffix}"
                 common.place(rgb, out / split / name, link)
@@ -114,7 +117,7 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
                     im["depth_scale"] = float(rec.camera["depth_scale"])
                 doc["images"].append(im)
                 for inst in rec.instances(min_visib):
-                    a = _annotation(rec, inst, src, len(doc["annotations"]) + 1, image_id, seg, ignore, amodal, pose)
+                    a = _annotation(rec, inst, src, vm, len(doc["annotations"]) + 1, image_id, seg, ignore, amodal, pose)
                     if a is not None:
                         doc["annotations"].append(a)
                 bar.update(1)

@@ -18,15 +18,16 @@ import cv2
 import numpy as np
 
 
-def edge_polygons(mask: np.ndarray, offset=(0, 0)) -> list[list[float]]:
-    """COCO polygons ``[[x1, y1, x2, y2, ...], ...]`` (one per outer piece) of a bool mask, on pixel edges.
+def edge_polygons(mask: np.ndarray, offset=(0, 0)) -> list[list[int]]:
+    """COCO polygons ``[[x1, y1, x2, y2, ...], ...]`` (one per outer piece) of a bool mask, on pixel edges
+    (integers: every vertex of a pixel outline is a grid point).
 
     Traced on the mask upsampled ×2: an upsampled boundary pixel j lies on the edge ``(j + 1) // 2`` of the
     original grid. ``offset`` (x, y) is added (for a mask cropped out of a larger image)."""
     m = np.asarray(mask, bool)
     if not m.any():
         return []
-    up = np.repeat(np.repeat(m.view(np.uint8), 2, axis=0), 2, axis=1)
+    up = cv2.resize(m.view(np.uint8), (2 * m.shape[1], 2 * m.shape[0]), interpolation=cv2.INTER_NEAREST)
     contours, _ = cv2.findContours(up, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     out = []
     for c in contours:
@@ -37,7 +38,7 @@ def edge_polygons(mask: np.ndarray, offset=(0, 0)) -> list[list[float]]:
             keep[-1] = False
         p = p[keep] + np.asarray(offset, int)
         if len(p) >= 3:
-            out.append(p.astype(float).ravel().tolist())
+            out.append(p.ravel().tolist())
     return out
 
 
@@ -53,16 +54,17 @@ def yolo_polygon(mask: np.ndarray, offset=(0, 0)) -> np.ndarray | None:
     an empty mask. The largest piece first; other pieces and the holes are bridged in (holes traversed so
     that fillPoly leaves them empty), skipping a piece whose bridge would add more pixels than it has."""
     m = np.asarray(mask, bool).view(np.uint8)
-    contours, hier = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    contours, hier = cv2.findContours(m, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return None
     rings = []
     for k, c in enumerate(contours):
         pts = c.reshape(-1, 2).astype(np.int64)
         is_hole = hier[0][k][3] >= 0
-        # Pick's theorem on the ring through pixel centres (B = its points): a piece has I + B pixels, a
-        # hole keeps I = A - B/2 + 1 pixels empty
-        a, b = cv2.contourArea(c), len(pts)
+        # Pick's theorem on the ring through pixel centres (B = its lattice points, the Chebyshev length of
+        # its 8-connected edges): a piece has I + B = A + B/2 + 1 pixels, a hole keeps I = A - B/2 + 1 empty
+        a = cv2.contourArea(c)
+        b = int(np.abs(np.diff(pts, axis=0, append=pts[:1])).max(axis=1).sum())
         area = int(round(a + b / 2 + 1)) if not is_hole else int(round(a - b / 2 + 1))
         rings.append((area, is_hole, pts))
     rings.sort(key=lambda r: (r[1], -r[0]))  # outer pieces by size, then holes

@@ -23,6 +23,7 @@ from hwangmod.bop import images
 from hwangmod.classes import CLASS_ORDER
 from hwangmod.errors import HwangmodError
 from hwangmod.export import common
+from hwangmod.export.masks import VisibleMasks
 from hwangmod.export.polygons import yolo_polygon
 
 TASKS = ("detect", "segment")
@@ -40,20 +41,16 @@ def segment_line(cls: int, ring, W: int, H: int) -> str:
     return f"{cls} " + " ".join(f"{x / W:.6f} {y / H:.6f}" for x, y in ring)
 
 
-def _label_lines(rec: common.ImageRecord, src: common.Source, task: str, min_visib: float) -> list[str]:
+def _label_lines(rec: common.ImageRecord, src: common.Source, task: str, min_visib: float,
+                 vm: VisibleMasks | None) -> list[str]:
     lines = []
-    W = H = None
+    W, H = images.header_size(rec.rgb)
     for inst in rec.instances(min_visib):
         cls = src.class_index(inst.obj_id)
         if task == "detect":
-            if W is None:
-                W, H = images.header_size(rec.rgb)
             lines.append(detect_line(cls, common.visible_box(inst.info), W, H))
         else:
-            x1, y1, x2, y2 = common.visible_box(inst.info)
-            m = images.load_mask(rec.layout.mask_visib(rec.im_id, inst.gt_id))
-            H, W = m.shape
-            ring = yolo_polygon(m[y1:y2, x1:x2], offset=(x1, y1))
+            ring = yolo_polygon(*vm.crop(rec.im_id, inst))
             if ring is not None:
                 lines.append(segment_line(cls, ring, W, H))
     return lines
@@ -81,10 +78,12 @@ def export_yolo(dataset, out, splits=None, task: str = "detect", min_visib: floa
     bar = common.progress(None, "yolo")
     for split, sid in src.scenes:
         part = parts[(split, sid)]
-        for rec in src.images(split, sid):
+        recs = src.images(split, sid)
+        vm = VisibleMasks(recs[0].scene) if recs and task == "segment" else None
+        for rec in recs:
             rgb = rec.rgb
             common.place(rgb, out / "images" / part / f"{rec.key}{rgb.suffix}", link)
-            lines = _label_lines(rec, src, task, min_visib)
+            lines = _label_lines(rec, src, task, min_visib, vm)
             (out / "labels" / part / f"{rec.key}.txt").write_text("".join(line + "\n" for line in lines))
             counts[part]["images"] += 1
             counts[part]["instances"] += len(lines)
