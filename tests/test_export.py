@@ -302,6 +302,51 @@ def test_linemod_layout_reads_like_efficientpose(ds, tmp_path, capsys):
     assert seen > 5
 
 
+def test_the_scene_coco_shortcut_gives_what_the_mask_pngs_give(ds, tmp_path, capsys):
+    """Exporters read visible masks from scene_gt_coco's RLE when a scene has it: without the file (the PNG
+    path) every output file is the same."""
+    bare = tmp_path / "bare"
+    shutil.copytree(ds, bare)
+    for p in bare.glob(f"{SPLIT}/*/scene_gt_coco.json"):
+        p.unlink()
+    for argv in (["coco"], ["coco", "--seg", "rle"], ["yolo", "--task", "segment"], ["linemod"]):
+        outs = []
+        for root in (ds, bare):
+            out = tmp_path / f"{argv[0]}-{len(argv)}-{root.name}"
+            assert _run(["export", argv[0], str(root), str(out), *argv[1:]], capsys)[0] == 0
+            outs.append(out)
+        files = sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file() and p.suffix != ".yaml")
+        assert files and files == sorted(p.relative_to(outs[1]) for p in outs[1].rglob("*")
+                                         if p.is_file() and p.suffix != ".yaml")
+        for f in files:
+            a, b = (outs[0] / f).read_bytes(), (outs[1] / f).read_bytes()
+            if f.suffix == ".json":
+                a, b = (json.loads(x)["annotations"] for x in (a, b))
+            assert a == b, f
+
+
+def test_rle_crop_equals_the_mask_inside_its_box():
+    from hwangmod.bop.coco import binary_mask_to_rle
+    from hwangmod.export.masks import rle_crop
+
+    rng = np.random.default_rng(0)
+    n = 0
+    for t in range(300):
+        H, W = (int(v) for v in rng.integers(3, 30, 2))
+        m = rng.random((H, W)) < rng.random()
+        if t % 3 == 0 and W > 5:  # runs over column ends: full-height columns
+            m[:] = False
+            m[:, 2:4] = True
+            m[0, 5] = True
+        if not m.any():
+            continue
+        x1, y1, x2, y2 = mask_bbox(m)
+        got = rle_crop(binary_mask_to_rle(m)["counts"], H, (x1, y1, x2 + 1, y2 + 1))
+        assert np.array_equal(got, m[y1 : y2 + 1, x1 : x2 + 1]), t
+        n += 1
+    assert n > 250
+
+
 def test_yaml_floats_load_back_as_the_same_floats():
     for v in (1e-05, -2.5e-12, 3.0, 0.1, 1e20, 123456789.123, -0.0):
         assert yaml.safe_load(f"x: {yaml_scalar(v)}")["x"] == v

@@ -21,7 +21,8 @@ the mask's non-zero pixels and **only the first** annotation of its object in gt
 sorted most visible first and ``mask/`` shows only that first one, so the box the loader derives belongs to
 the pose it reads. Further instances of that obj_id in the image are in gt.yml and ``instances/`` for
 loaders that read them; EfficientPose trains on the first only (the count is returned as ``multi``). RGB is
-written as PNG (the loader's default extension, shared by the mask path). ``obj_bb`` is BOP's
+written as PNG (the loader's default extension, shared by the mask path; a JPEG source is decoded once per
+image and encoded at zlib level 1; ``link`` links depth and the models, never the re-encoded RGB). ``obj_bb`` is BOP's
 ``bbox_visib`` ``[x, y, w, h]``. YAML is written by hand (no PyYAML needed to export).
 """
 
@@ -31,11 +32,14 @@ import warnings
 from collections import defaultdict
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import images, jsonio
+from hwangmod.errors import FormatError
 from hwangmod.export import common
+from hwangmod.export.masks import VisibleMasks
 
 OWNED = ("data", "models")
 INFO_KEYS = ("diameter", "min_x", "min_y", "min_z", "size_x", "size_y", "size_z")
@@ -74,17 +78,27 @@ def _yaml_map(records: dict[int, list]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _write_example(d: Path, stem: str, rec: common.ImageRecord, insts, link: bool) -> None:
-    if rec.rgb.suffix == ".png":
-        common.place(rec.rgb, d / "rgb" / f"{stem}.png", link)
-    else:  # the loader reads .png, and its mask path keeps the rgb's extension
-        images.save_rgb(d / "rgb" / f"{stem}.png", images.load_rgb(rec.rgb))
+def _png_rgb(src: Path) -> bytes:
+    """The rgb file as PNG bytes: as it is when it is a PNG, else decoded and encoded (zlib level 1)."""
+    data = src.read_bytes()
+    if src.suffix == ".png":
+        return data
+    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise FormatError("not a readable image (truncated or wrong format)", src)
+    ok, buf = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+    return buf.tobytes()
+
+
+def _write_example(d: Path, stem: str, rec: common.ImageRecord, insts, vm: VisibleMasks, rgb_png: bytes,
+                   link: bool) -> None:
+    (d / "rgb" / f"{stem}.png").write_bytes(rgb_png)
     depth = rec.layout.depth(rec.im_id)
     if depth.exists():
         common.place(depth, d / "depth" / f"{stem}.png", link)
     ids = None
     for k, inst in enumerate(insts):
-        m = images.load_mask(rec.layout.mask_visib(rec.im_id, inst.gt_id))
+        m = vm.full(rec.im_id, inst)
         if ids is None:
             ids = np.zeros(m.shape, np.uint8)
             images.save_mask(d / "mask" / f"{stem}.png", m)
@@ -112,10 +126,13 @@ def export_linemod(dataset, out, splits=None, min_visib: float = 0.1, test: floa
     bar = common.progress(n_per_obj, "linemod")
     for split, sid in src.scenes:
         part = "train" if parts[(split, sid)] == common.TRAIN else "test"
-        for rec in src.images(split, sid):
+        recs = src.images(split, sid)
+        vm = VisibleMasks(recs[0].scene) if recs else None
+        for rec in recs:
             by_obj = defaultdict(list)
             for inst in rec.instances(min_visib):
                 by_obj[inst.obj_id].append(inst)
+            rgb_png = _png_rgb(rec.rgb) if by_obj else b""
             for obj, insts in sorted(by_obj.items()):
                 insts.sort(key=lambda i: (-i.visib_fract, i.gt_id))
                 d = out / "data" / obj_folder(obj)
@@ -123,7 +140,7 @@ def export_linemod(dataset, out, splits=None, min_visib: float = 0.1, test: floa
                 stem = f"{ex:0{width}d}"
                 for sub in ("rgb", "mask", "depth", "instances"):
                     (d / sub).mkdir(parents=True, exist_ok=True)
-                _write_example(d, stem, rec, insts, link)
+                _write_example(d, stem, rec, insts, vm, rgb_png, link)
                 gt[obj][ex] = [_gt_entry(i, rec) for i in insts]
                 info[obj][ex] = [("cam_K", np.asarray(rec.camera["cam_K"], float).ravel()),
                                  ("depth_scale", float(rec.camera["depth_scale"])),

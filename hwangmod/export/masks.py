@@ -88,6 +88,13 @@ class VisibleMasks:
             return rle_crop(seg["counts"], int(seg["size"][0]), (x1, y1, x2, y2)), (x1, y1)
         return self._png(im_id, inst.gt_id)[y1:y2, x1:x2], (x1, y1)
 
+    def full(self, im_id: int, inst: Instance) -> np.ndarray:
+        """The whole visible mask (H, W) bool."""
+        seg = self._rle.get((im_id, inst.gt_id))
+        if seg is not None and isinstance(seg.get("counts"), list):
+            return mask_util.decode(mask_util.frPyObjects(seg, *seg["size"])).view(bool)
+        return self._png(im_id, inst.gt_id)
+
     def rle(self, im_id: int, inst: Instance) -> dict:
         """Compressed COCO RLE {"size": [H, W], "counts": str} of the visible mask."""
         seg = self._rle.get((im_id, inst.gt_id))
