@@ -169,6 +169,24 @@ def test_yolo_link_hardlinks_and_force_replaces_only_its_own_files(ds, tmp_path,
     assert os.stat(img).st_ino == os.stat(src).st_ino  # a hard link, not a copy
 
 
+def test_class_indices_come_from_the_class_map(ds, tmp_path, capsys):
+    """A classes.json that swaps the default (obj 1 unripe, obj 2 ripe) swaps every exported class index."""
+    swapped = tmp_path / "swapped"
+    shutil.copytree(ds, swapped)
+    (swapped / "classes.json").write_text('{"1": "unripe", "2": "ripe"}')
+    for root, name in ((ds, "a"), (swapped, "b")):
+        assert _run(["export", "yolo", str(root), str(tmp_path / name), "--val", "0"], capsys)[0] == 0
+        assert _run(["export", "coco", str(root), str(tmp_path / f"c{name}")], capsys)[0] == 0
+    for lab in (tmp_path / "a" / "labels" / "train").glob("*.txt"):
+        a = [line.split() for line in lab.read_text().splitlines()]
+        b = [line.split() for line in (tmp_path / "b" / "labels" / "train" / lab.name).read_text().splitlines()]
+        assert [int(r[0]) for r in b] == [1 - int(r[0]) for r in a] and [r[1:] for r in a] == [r[1:] for r in b]
+    ca, cb = (json.loads((tmp_path / c / "annotations" / f"instances_{SPLIT}.json").read_text())["annotations"]
+              for c in ("ca", "cb"))
+    assert [x["category_id"] for x in cb] == [3 - x["category_id"] for x in ca]
+    assert [x["obj_id"] for x in cb] == [x["obj_id"] for x in ca]
+
+
 def test_scene_assignment_is_seeded_and_whole():
     scenes = [("a", i) for i in range(10)]
     p1, p2 = assign_parts(scenes, 0.2, 5), assign_parts(scenes, 0.2, 5)

@@ -22,7 +22,7 @@ sorted most visible first and ``mask/`` shows only that first one, so the box th
 the pose it reads. Further instances of that obj_id in the image are in gt.yml and ``instances/`` for
 loaders that read them; EfficientPose trains on the first only (the count is returned as ``multi``). RGB is
 written as PNG (the loader's default extension, shared by the mask path; a JPEG source is decoded once per
-image and encoded at zlib level 1; ``link`` links depth and the models, never the re-encoded RGB). ``obj_bb`` is BOP's
+image and encoded at zlib level 1); ``link`` links the depth images and the models. ``obj_bb`` is BOP's
 ``bbox_visib`` ``[x, y, w, h]``. YAML is written by hand (no PyYAML needed to export).
 """
 
