@@ -1,7 +1,7 @@
 """Benchmark: `hwangmod export` images/s per target on a 1,000-image dataset.
 
 The dataset: ``--distinct`` 640x480 images (``--distinct / 2`` scenes x 2 views, 10 fruit and 20 leaves per
-scene, volume preset) rendered with the raster engine (exact labels, flat-shaded RGB: an exporter's work does
+scene, volume preset: bench/validate.py's dataset) rendered with the raster engine (exact labels, flat-shaded RGB: an exporter's work does
 not depend on the shading), then replicated by hard-linking whole scene folders under new scene ids until
 the split holds ``--images`` images. Replicas share inodes, so the page cache is warm for all of them after
 the first read: the figures are warm-cache rates. Each configuration runs ``--repeats`` times in this
@@ -23,6 +23,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
+from validate import build as render_distinct  # noqa: E402
+
 from _common import report  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,28 +47,8 @@ def build(d: Path, images: int, distinct: int) -> Path:
     out = d / "ds"
     if (out / SPLIT).is_dir() and len(list((out / SPLIT).iterdir())) >= images // 2:
         return out
-    src = d / "src"
-    if not (src / SPLIT).is_dir():
-        preset = (REPO / "scenes" / "volume.toml").read_text()
-        preset = preset.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
-        (d / "bench.toml").write_text(preset)
-        (d / "job.toml").write_text(f"""
-[job]
-scenes = {distinct // 2}
-views = 2
-seed = 11
-scene = "{d / 'bench.toml'}"
-output = "{src}"
-models = "{REPO / 'meshes/models'}"
-occluders = "{REPO / 'meshes/occluders'}"
-[render]
-engine = "raster"
-width = 640
-height = 480
-""")
-        from hwangmod.farm.runner import render_job
-
-        render_job(d / "job.toml", progress=False)
+    (d / "distinct").mkdir(exist_ok=True)
+    src = render_distinct(d / "distinct", distinct)  # bench/validate.py's dataset: same preset, seed, size
     from hwangmod.bop.layout import DatasetLayout
 
     sdl = DatasetLayout(src)
