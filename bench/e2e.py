@@ -35,6 +35,7 @@ def main() -> None:
     ap.add_argument("--engine", choices=("cycles", "raster"), default=None, help="default: cycles when bpy imports")
     ap.add_argument("--scenes", type=int, default=None, help="training scenes per preset (default: from the budget)")
     ap.add_argument("--input", choices=("rgb", "rgbd"), default="rgbd")
+    ap.add_argument("--seed", type=int, default=0, help="the e2e seed (training and test scenes follow from it)")
     ap.add_argument("--cross-domain", action="store_true", help="the train-preset x test-preset table instead")
     ap.add_argument("--steps", type=int, default=1500, help="--cross-domain: training steps per model")
     ap.add_argument("--test-scenes", type=int, default=40, help="--cross-domain: scenes per test preset")
@@ -57,11 +58,12 @@ def main() -> None:
 
     shutil.rmtree(a.out, ignore_errors=True)  # "from nothing": nothing rendered or trained before
     rep = run_e2e(a.out, budget_min=a.budget_min, threads=a.threads, progress=False, trainer=Trainer,
-                  predict=predict_split, engine=a.engine, scenes=a.scenes, input=a.input)
+                  predict=predict_split, engine=a.engine, scenes=a.scenes, input=a.input, seed=a.seed)
     rep = json.loads(json.dumps(rep, default=float))  # numpy numbers -> JSON's
     rows = [{"key": k, "value": rep.get(k)} for k in KEYS]
-    report("e2e", rows, meta={"budget_min": a.budget_min, "threads": a.threads, "engine": a.engine,
-                              "scenes": a.scenes, "report": rep})
+    meta = {"budget_min": a.budget_min, "threads": a.threads, "engine": a.engine, "seed": a.seed, "scenes": a.scenes,
+            "report": rep}
+    report("e2e" if a.input == "rgbd" else "e2e_rgb", rows, meta=meta)
 
 
 if __name__ == "__main__":

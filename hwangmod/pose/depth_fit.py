@@ -10,7 +10,8 @@ Pixels of the fruit agree on s; a leaf in front or the background behind give ot
 median of the densest ``CLUSTER_MM``-wide run of s_i within ``GATE`` of the network's |t| (a leaf over
 part of the window does not move it). The window is ``WINDOW`` of the fruit's apparent disc.
 t = s · d0. Then (``lateral``) the agreeing pixels fix the centre in 3D as well: Gauss-Newton for the
-centre c of the sphere of radius r through them, from s · d0 (5 steps; kept unless it moves more than r / 2),
+centre c of the sphere of radius r through them, from s · d0 (5 steps, then again without the pixels
+more than ``TRIM_MM`` off the sphere, up to 3 rounds; kept unless it moves more than r / 2),
 which corrects the network's direction too (a pixel of direction error is ~2.6 mm at 40 cm here).
 
 The fit keeps the network's t when no run of at least ``MIN_PIXELS`` pixels agrees (holes, the fruit
@@ -23,8 +24,10 @@ import numpy as np
 
 WINDOW = 0.95  # window radius, as a fraction of the fruit's apparent radius (px)
 MIN_PIXELS = 6
-GATE = (30.0, 0.08)  # s_i within max(30 mm, 8 % of |t0|) of the network's |t0| are candidates
+GATE = (30.0, 0.15)  # s_i within max(30 mm, 15 % of |t0|) of the network's |t0| are candidates
 CLUSTER_MM = 10.0  # width of the run of agreeing s_i
+TRIM_MM = 3.0  # the 3D fit drops pixels further than this (or 3 MAD) from its sphere, then refits
+MAX_MOVE = 0.5  # the 3D fit is kept only when it moves the centre less than this fraction of r
 ANGLE_DEG = 20.0  # model points within this angle of the ray give its radius
 
 
@@ -60,17 +63,24 @@ def _length(p: np.ndarray, d0: np.ndarray, r: float, s0: float, min_pixels: int)
     return float(np.median(si[k:end[k]])), p[k:end[k]]
 
 
-def _centre(p: np.ndarray, c: np.ndarray, r: float, iters: int = 5) -> np.ndarray:
-    """Gauss-Newton for the centre c of a sphere of radius r through the points p (N, 3)."""
-    for _ in range(iters):
-        v = p - c
-        n = np.linalg.norm(v, axis=1)
-        J = -v / n[:, None]
-        e = n - r
-        A = J.T @ J
-        if np.linalg.cond(A) > 1e6:
+def _centre(p: np.ndarray, c: np.ndarray, r: float, iters: int = 5, rounds: int = 3) -> np.ndarray:
+    """Gauss-Newton for the centre c of a sphere of radius r through the points p (N, 3); after each
+    round the points further than max(TRIM_MM, 3 MAD) from the sphere (a neighbouring fruit, a leaf
+    edge) are dropped and the fit repeated."""
+    for _ in range(rounds):
+        for _ in range(iters):
+            v = p - c
+            n = np.linalg.norm(v, axis=1)
+            J = -v / n[:, None]
+            A = J.T @ J
+            if np.linalg.cond(A) > 1e6:
+                return c
+            c = c - np.linalg.solve(A, J.T @ (n - r))
+        e = np.abs(np.linalg.norm(p - c, axis=1) - r)
+        keep = e <= max(TRIM_MM, 3.0 * np.median(e))
+        if keep.all() or keep.sum() < MIN_PIXELS:
             break
-        c = c - np.linalg.solve(A, J.T @ e)
+        p = p[keep]
     return c
 
 
@@ -105,5 +115,5 @@ def fit_translation(depth_mm: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.nd
     c = fit[0] * d0
     if lateral:
         c2 = _centre(fit[1], c, r)
-        c = c2 if np.linalg.norm(c2 - c) < 0.5 * r else c
+        c = c2 if np.linalg.norm(c2 - c) < MAX_MOVE * r else c
     return c, True
