@@ -114,7 +114,7 @@ def test_local_executor_two_workers(reference, tmp_path):
 def test_workers_auto_plan_uses_every_core():
     from hwangmod.farm.executors import plan_workers
 
-    for cores, want in ((1, (1, 1)), (2, (2, 1)), (4, (2, 2)), (8, (2, 4)), (16, (4, 4)), (64, (16, 4)), (6, (2, 3))):
+    for cores, want in ((1, (1, 1)), (2, (1, 2)), (4, (1, 4)), (8, (2, 4)), (16, (4, 4)), (64, (16, 4)), (6, (2, 3))):
         w, t = plan_workers(cores)
         assert (w, t) == want and w * t == cores  # never more threads than cores, none left idle
     assert plan_workers()[0] >= 1

@@ -30,16 +30,18 @@ def plan_workers(cores: int | None = None) -> tuple[int, int]:
     """``--workers auto``: (workers, Cycles threads each) for this many cores (default: the CPUs this
     process may use). Each worker also does serial work per scene (sampling, building the Blender scene,
     annotating, PNG encoding), which a single Cycles process leaves the other cores idle during; several
-    workers overlap it. Up to 8 cores: one thread per worker on 2 cores, else two workers splitting the
-    cores; above: workers of 4 threads (measured on 2 cores in bench/farm.py; the rule above 8 cores is
-    Cycles' near-linear scaling to ~4 threads per process and the serial share per image, not measured here)."""
+    workers overlap it, but each costs a whole Blender (~0.5 GiB) and they compete for cache. Measured on
+    2 cores (bench/farm.py, two runs): one process with 2 threads renders 1,940-2,450 images/hour against
+    1,880-1,980 for 2 workers x 1 thread, so up to 4 cores: one worker with every core; up to 8: two workers splitting them;
+    above: workers of 4 threads (Cycles' near-linear scaling to ~4 threads per process; above 2 cores
+    not measured here)."""
     import os
 
     if cores is None:
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     n = max(1, int(cores))
-    if n <= 2:
-        return n, 1
+    if n <= 4:
+        return 1, n
     if n <= 8:
         return 2, n // 2
     return n // CYCLES_THREADS_PER_WORKER, CYCLES_THREADS_PER_WORKER
