@@ -3,7 +3,8 @@
 ADD, ADD-S (one KD-tree per model, all instances in one query) and MSSD with the toolkit's 315-step
 continuous symmetry, both as the dense batch (all symmetries x all points) and as the exact bounded
 search used by `hwangmod eval` (lower bound on 64 points, full evaluation only where it can win).
-Run: .venv/bin/python bench/evaluate.py [--instances 10000]
+Each row is timed ``--runs`` times (3, in turn, same inputs): instances/s as min / median / max of the runs.
+Run: .venv/bin/python bench/evaluate.py [--instances 10000] [--runs 3]
 """
 
 import argparse
@@ -14,13 +15,14 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import report  # noqa: E402
+from _common import report, spread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--instances", type=int, default=10000)
+    ap.add_argument("--runs", type=int, default=3)
     a = ap.parse_args()
     from scipy.spatial.transform import Rotation
 
@@ -42,10 +44,14 @@ if __name__ == "__main__":
     rows = []
 
     def row(name, fn, count):
-        t = time.perf_counter()
-        out = fn()
-        dt = time.perf_counter() - t
-        rows.append({"error": name, "instances": count, "seconds": dt, "instances_per_s": count / dt})
+        rates = []
+        for _ in range(a.runs):
+            t = time.perf_counter()
+            out = fn()
+            rates.append(count / (time.perf_counter() - t))
+        sp = spread(rates)
+        rows.append({"error": name, "instances": count, "runs": sp["runs"], "min_instances_per_s": sp["min"],
+                     "median_instances_per_s": sp["median"], "max_instances_per_s": sp["max"]})
         return out
 
     add = row("ADD (batch)", lambda: pe.add_batch(Re, te, Rg, tg, pts), n)

@@ -41,6 +41,8 @@ occluders = "{REPO / 'meshes/occluders'}"
 width = {width}
 height = {height}
 samples = {samples}
+denoiser = "none"
+light_bounces = 4
 """)
     return p
 

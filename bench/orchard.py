@@ -8,7 +8,7 @@ the trees it needs, hangs fruit, tests collisions and the views' visibility at 1
 min / median / max over the scenes.
 
 Cycles (``--cycles``): one fresh process per preset runs ``render_job`` on ``--scenes`` scenes x ``--views``
-views at ``--width`` x ``--height``, ``--samples`` spp (adaptive sampling off, the job's default denoiser),
+views at ``--width`` x ``--height``, ``--samples`` spp (adaptive sampling off, no denoiser, 4 bounces),
 and reports its stages per image: build, render, annotate+write.
 Run: .venv/bin/python bench/orchard.py [--scenes 5] [--cycles --width 320 --height 240 --samples 32]
 """
@@ -44,6 +44,8 @@ width = {width}
 height = {height}
 samples = {samples}
 adaptive_threshold = 0.0
+denoiser = "none"
+light_bounces = 4
 """
 
 RUN = r"""

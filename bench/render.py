@@ -9,8 +9,9 @@ after every scene. Results: bench/results/render_presets.json.
 ``--bare``: hwangmod's Cycles render of a job against a BARE Cycles render of the same SceneSpecs.
 
 Scene: the volume preset with 10 fruit and 20 leaves, 640x480, ``--samples`` spp with adaptive sampling
-OFF (``adaptive_threshold = 0``), so both sides trace exactly the job's sample count; denoiser, bounces,
-filter and threads are the job's defaults and go into the .blend unchanged.
+OFF (``adaptive_threshold = 0``), so both sides trace exactly the job's sample count; no denoiser, 4 light
+bounces (set in the job, whatever the preset's default quality); filter and threads are the job's defaults
+and go into the .blend unchanged.
 
 Per run, each side is one fresh process timed from outside (process start and ``import bpy`` included):
 
@@ -173,7 +174,8 @@ def _same_images(png_dir: Path, data: Path, scenes: int) -> dict:
 def _job(d: Path, a, preset: str | None = None, scenes: int | None = None, width=None, height=None, samples=None,
          name="job") -> Path:
     """A job of ``preset`` (scenes/<preset>.toml as shipped); without one, the bare comparison's volume variant
-    (10 fruit, 20 leaves). Adaptive sampling off, so every image traces exactly ``samples``."""
+    (10 fruit, 20 leaves). Adaptive sampling off, so every image traces exactly ``samples``; no denoiser and
+    4 bounces whatever the preset's own default quality (so the figures stay comparable over time)."""
     if preset is None:
         text = (REPO / "scenes" / "volume.toml").read_text()
         text = text.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
@@ -196,6 +198,8 @@ width = {width or a.width}
 height = {height or a.height}
 samples = {samples or a.samples}
 adaptive_threshold = {getattr(a, "adaptive", 0.0)}
+denoiser = "none"
+light_bounces = 4
 """)
     return d / f"{name}.toml"
 

@@ -63,6 +63,8 @@ width = {w}
 height = {h}
 samples = {spp}
 adaptive_threshold = 0.0
+denoiser = "none"
+light_bounces = 4
 [depth_noise]
 enabled = true
 """)

@@ -16,8 +16,11 @@ needs_bpy = pytest.mark.skipif(not HAS_BPY, reason="needs bpy (pip install hwang
 
 
 def write_job(tmp_path, name="job", scenes=2, views=2, width=128, height=96, samples=4, scene="volume", extra=""):
-    """A tiny job spec using the repo's default meshes and presets."""
+    """A tiny job spec using the repo's default meshes and presets; no denoiser unless ``extra`` names one
+    (a preset's own default denoiser would cost ~0.4 s an image even at test sizes)."""
     p = Path(tmp_path) / f"{name}.toml"
+    if "denoiser" not in extra:
+        extra = 'denoiser = "none"\n' + extra
     p.write_text(f"""
 [job]
 name = "{name}"

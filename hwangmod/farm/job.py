@@ -6,7 +6,7 @@ colour stream at 640x480 (fx = fy = 615, principal point at the image centre, Op
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from hwangmod import effects
@@ -15,10 +15,12 @@ from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
 from hwangmod.render.device import DEVICES as RENDER_DEVICES
-from hwangmod.scene.presets import load_preset
+from hwangmod.scene.presets import RENDER_QUALITY, load_preset
 from hwangmod.scene.spec import SamplingInputs
 
 D435_FX = 615.0  # colour stream at 640x480
+# the RGB quality when neither the job nor its scene preset's [render] sets a key (see load_job)
+QUALITY_DEFAULTS = {"samples": 32, "adaptive_threshold": 0.02, "denoiser": "none", "light_bounces": 4}
 
 SCHEMA = {
     "job": {
@@ -38,10 +40,7 @@ SCHEMA = {
         "engine": F("choice", "cycles", choices=("cycles", "raster")),
         "width": F(int, 640, positive),
         "height": F(int, 480, positive),
-        "samples": F(int, 32, positive),
-        "adaptive_threshold": F(float, 0.02, non_negative),
-        "denoiser": F("choice", "none", choices=("none", "oidn")),
-        "light_bounces": F(int, 4, non_negative),
+        **{k: replace(f, default=QUALITY_DEFAULTS[k]) for k, f in RENDER_QUALITY.items()},  # samples .. bounces
         "threads": F(int, 0, non_negative),
         "device": F("choice", "auto", choices=RENDER_DEVICES),  # Cycles: auto (OptiX, CUDA, else CPU), cpu, cuda, optix
         "filter_width": F(float, 1.5, positive),  # RGB pixel filter width (px); labels: see render/blender.py
@@ -120,8 +119,13 @@ def _resolve(base: Path, p: str) -> str:
 
 
 def load_job(path, out=None, scenes=None, seed=None, threads=None) -> JobSpec:
+    """Read and check a job spec. The RGB quality keys (samples, adaptive_threshold, denoiser,
+    light_bounces) come from the job's [render], else its scene preset's [render], else QUALITY_DEFAULTS;
+    ``JobSpec.render["quality_from"]`` says which, key by key."""
     path = Path(path)
-    d = validate(load_toml(path), SCHEMA, path)
+    raw = load_toml(path)
+    d = validate(raw, SCHEMA, path)
+    set_by_job = set(raw.get("render", {}))
     base = path.parent
     j = d["job"]
     for k in ("scene", "output", "models", "occluders"):
@@ -155,4 +159,9 @@ def load_job(path, out=None, scenes=None, seed=None, threads=None) -> JobSpec:
         raise SpecError(f"scene preset {j['scene']} does not exist", path, "job.scene")
     effects.check_config(d["effects"], path)
     preset = load_preset(j["scene"])
+    r["quality_from"] = {}
+    for k in RENDER_QUALITY:
+        if k not in set_by_job and preset["render"][k] is not None:
+            r[k] = preset["render"][k]
+        r["quality_from"][k] = "job" if k in set_by_job else "preset" if preset["render"][k] is not None else "default"
     return JobSpec(path, j, r, c, d["annotate"], d["depth_noise"], preset, d["sequence"], d["effects"])

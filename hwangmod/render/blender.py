@@ -21,6 +21,7 @@ from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render import materials, vegetation, world
 from hwangmod.render.device import select_device
 from hwangmod.render.exr import read_passes
+from hwangmod.render.quality import DENOISERS
 from hwangmod.scene.spec import SceneSpec, View
 
 
@@ -95,7 +96,11 @@ class BlenderRenderer:
         sc.cycles.use_adaptive_sampling = rgb and cfg["adaptive_threshold"] > 0
         if sc.cycles.use_adaptive_sampling:
             sc.cycles.adaptive_threshold = cfg["adaptive_threshold"]
-        sc.cycles.use_denoising = rgb and cfg["denoiser"] == "oidn"
+        oidn = DENOISERS[cfg["denoiser"]] if rgb else None
+        sc.cycles.use_denoising = oidn is not None
+        if oidn is not None:
+            sc.cycles.denoiser = "OPENIMAGEDENOISE"
+            sc.cycles.denoising_quality = oidn
         sc.cycles.max_bounces = cfg["light_bounces"] if rgb else 0
         sc.cycles.filter_width = cfg["filter_width"] if rgb else LABEL_FILTER_WIDTH_PX
         sc.cycles.pixel_filter_type = PIXEL_FILTERS[cfg.get("pixel_filter", LABEL_FILTER) if rgb else LABEL_FILTER]
@@ -110,8 +115,6 @@ class BlenderRenderer:
         sc.render.engine = "CYCLES"
         self.device = select_device(bpy, self._device_choice)  # preferences reset with the factory settings
         self._device_choice = "cpu" if self.device == "CPU" else self.device.split()[0].lower()
-        if cfg["denoiser"] == "oidn":
-            sc.cycles.denoiser = "OPENIMAGEDENOISE"
         self._settings(RGB)
         sc.render.resolution_x, sc.render.resolution_y = cfg["width"], cfg["height"]
         sc.render.resolution_percentage = 100
