@@ -22,7 +22,8 @@ bench/render.py) and each of ``--scenes`` scenes × ``--views`` views at ``--wid
    table says whether all were identical (they must be: labels never depend on the RGB settings).
 
 Aggregated per preset and setting over its images: mean s/image, the worst (min) and mean PSNR/SSIM. The
-default picked for a preset is the cheapest setting whose worst fruit PSNR reaches ``--min-psnr`` (35 dB),
+default picked for a preset is the cheapest setting whose worst fruit PSNR reaches ``--min-psnr`` (35 dB;
+settings within 5 % of its time count as equally cheap, and the best of them wins: one timing per image),
 among the settings measured on all of the preset's images (a ``--resume`` run may add images to a part of
 the grid only).
 Results: bench/results/quality.json (table), quality_raw.json (every render, written as it goes, so a cut
@@ -262,18 +263,22 @@ def plot(rows: list[dict], chosen: dict, min_psnr: float) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     presets = list(dict.fromkeys(r["preset"] for r in rows))
     fig, axes = plt.subplots(1, len(presets), figsize=(6.2 * len(presets), 4.6), squeeze=False)
     for ax, p in zip(axes[0], presets):
         series: dict[tuple, list] = {}
+        n = max(r["images"] for r in rows if r["preset"] == p)
         for r in rows:
             if r["preset"] == p:
-                series.setdefault((r["denoiser"], r["adaptive"], r["bounces"]), []).append(r)
-        for (den, ad, b), rs in sorted(series.items()):
+                series.setdefault((r["images"] == n, r["denoiser"], r["adaptive"], r["bounces"]), []).append(r)
+        for (full, den, ad, b), rs in sorted(series.items(), key=lambda kv: (not kv[0][0],) + kv[0][1:]):
             rs.sort(key=lambda r: r["samples"])
-            ax.plot([r["s_per_image"] for r in rs], [r["psnr_fruit_min"] for r in rs], marker="o" if den == "oidn" else "x",
-                    ls="-" if den == "oidn" else "--", label=f"{den}, adaptive {ad:g}, {b} bounces")
+            some = "" if full else f" ({rs[0]['images']} of {n} images)"
+            ax.plot([r["s_per_image"] for r in rs], [r["psnr_fruit_min"] for r in rs], marker="x" if den == "none" else "o",
+                    ls="--" if den == "none" else "-", alpha=1.0 if full else 0.35, lw=1.6 if full else 1.0,
+                    label=f"{den}, adaptive {ad:g}, {b} bounces{some}")
             for r in rs:
                 ax.annotate(str(r["samples"]), (r["s_per_image"], r["psnr_fruit_min"]), fontsize=6,
                             textcoords="offset points", xytext=(2, 2))
@@ -282,9 +287,11 @@ def plot(rows: list[dict], chosen: dict, min_psnr: float) -> None:
         if c:
             ax.plot([c["s_per_image"]], [c["psnr_fruit_min"]], "r*", ms=14, label=f"default (cheapest ≥ {min_psnr:g} dB)")
         ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("s per image (RGB + label render, 2-core CPU)")
         ax.set_ylabel("worst-image PSNR on fruit pixels, dB")
-        ax.set_title(f"{p}: {rs[0]['images']} images vs 1,024-spp reference")
+        ax.set_title(f"{p}: worst of {n} images vs 1,024 spp (faded: fewer)", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6.5, loc="lower right")
     fig.tight_layout()

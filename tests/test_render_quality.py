@@ -75,12 +75,15 @@ def test_fruit_mask_and_the_cheapest_setting():
             {"samples": 256, "s_per_image": 9.0, "psnr_fruit_min": 40.0}]
     assert cheapest(rows, 35.0)["samples"] == 32
     assert cheapest(rows, 41.0) is None
+    rows.append({"samples": 24, "s_per_image": 2.05, "psnr_fruit_min": 37.0})  # as cheap within 5 %, better
+    assert cheapest(rows, 35.0)["samples"] == 24
+    assert cheapest(rows, 35.0, tolerance=0.0)["samples"] == 32
 
 
 # ---------------------------------------------------------------- the preset's default quality
 def _preset(tmp_path, body):
     text = (REPO / "scenes" / "volume.toml").read_text()
-    text = text.split("[render]")[0] + body  # the shipped preset's own [render], if any, replaced
+    text = text.split("\n[render]\n")[0] + "\n" + body  # the shipped preset's own [render] replaced
     p = tmp_path / "q.toml"
     p.write_text(text)
     return p
@@ -109,9 +112,10 @@ def test_quality_comes_from_the_job_then_the_preset_then_the_default(tmp_path):
     assert load_job(job).render["samples"] == 48
 
 
-@pytest.mark.parametrize("name", ["volume", "orchard", "canopy", "single"])
-def test_every_shipped_preset_states_its_quality(name):
-    """Each shipped preset's [render] is complete, so its jobs do not fall back to QUALITY_DEFAULTS."""
+@pytest.mark.parametrize("name", ["volume", "orchard"])
+def test_measured_presets_state_their_quality(name):
+    """The presets bench/quality.py measured carry a complete [render], so their jobs do not fall back to
+    QUALITY_DEFAULTS (canopy and single are not measured yet and do)."""
     q = load_preset(REPO / "scenes" / f"{name}.toml")["render"]
     assert all(q[k] is not None for k in QUALITY_DEFAULTS), q
 
@@ -139,7 +143,7 @@ def test_labels_are_bit_identical_across_quality_settings(tmp_path):
                         extra=extra)
         job.write_text(job.read_text().replace("adaptive_threshold = 0.0", f"adaptive_threshold = {ad}"))
         render_job(job, progress=False)
-        outs.append(layout.DatasetLayout(load_job(job).out).scene("train_pbr", 0).root)
+        outs.append(layout.DatasetLayout(load_job(job).out).scene("train_pbr", 0).dir)
     rgbs = []
     for root in outs:
         files = sorted(p.relative_to(root) for p in root.rglob("*") if p.is_file() and p.parts[-2] != "rgb")

@@ -15,7 +15,8 @@ from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
 from hwangmod.render.device import DEVICES as RENDER_DEVICES
-from hwangmod.scene.presets import RENDER_QUALITY, load_preset
+from hwangmod.render_settings import RENDER_QUALITY
+from hwangmod.scene.presets import load_preset
 from hwangmod.scene.spec import SamplingInputs
 
 D435_FX = 615.0  # colour stream at 640x480

@@ -21,7 +21,7 @@ from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render import materials, vegetation, world
 from hwangmod.render.device import select_device
 from hwangmod.render.exr import read_passes
-from hwangmod.render.quality import DENOISERS
+from hwangmod.render_settings import DENOISERS
 from hwangmod.scene.spec import SceneSpec, View
 
 

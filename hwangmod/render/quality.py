@@ -6,7 +6,6 @@ et al. (2004) as scikit-image computes it (11×11 Gaussian window, σ = 1.5, K1 
 population covariances): the SSIM map averaged over all pixels, or over the masked ones (the window
 still sees the pixels around the mask, as a viewer does). ``fruit_mask`` selects the fruit pixels of an
 index pass (:mod:`hwangmod.index_pass` ids). ``cheapest`` picks the default of a cost–quality table.
-``DENOISERS`` names the ``[render] denoiser`` choices.
 """
 
 from __future__ import annotations
@@ -16,10 +15,6 @@ import numpy as np
 from hwangmod.index_pass import DOME_ID, FRUIT_ID0
 
 DATA_RANGE = 255.0
-# [render] denoiser -> the quality of Cycles' bundled Open Image Denoise (None: no denoiser). All run on the
-# CPU after the render, from the Combined, albedo and normal passes; "balanced" and "fast" trade detail
-# for time (measured in bench/quality.py, docs/rendering.md "Sample budgets").
-DENOISERS = {"none": None, "oidn": "HIGH", "oidn-balanced": "BALANCED", "oidn-fast": "FAST"}
 
 
 def fruit_mask(index: np.ndarray) -> np.ndarray:
@@ -61,7 +56,15 @@ def ssim(test, ref, mask=None) -> float:
     return float(m[mask].mean() if mask is not None else m.mean())
 
 
-def cheapest(rows: list[dict], min_psnr: float, cost="s_per_image", quality="psnr_fruit_min") -> dict | None:
-    """The row of least ``cost`` whose ``quality`` is at least ``min_psnr``; None when no row reaches it."""
+TIME_TOLERANCE = 0.05  # costs this close to the cheapest are within a timing's run-to-run noise here
+
+
+def cheapest(rows: list[dict], min_psnr: float, cost="s_per_image", quality="psnr_fruit_min",
+             tolerance=TIME_TOLERANCE) -> dict | None:
+    """The row of least ``cost`` whose ``quality`` is at least ``min_psnr`` (None when no row reaches it);
+    rows costing at most (1 + ``tolerance``) x that count as equally cheap, and the best quality of them wins."""
     ok = [r for r in rows if r[quality] >= min_psnr]
-    return min(ok, key=lambda r: (r[cost], r.get("samples", 0))) if ok else None
+    if not ok:
+        return None
+    least = min(r[cost] for r in ok)
+    return max((r for r in ok if r[cost] <= least * (1 + tolerance)), key=lambda r: (r[quality], -r[cost]))

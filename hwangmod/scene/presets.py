@@ -13,20 +13,12 @@ from pathlib import Path
 from hwangmod.config import Field as F
 from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.errors import SpecError
-from hwangmod.render.quality import DENOISERS
+from hwangmod.render_settings import RENDER_QUALITY
 from hwangmod.scene import fruit, lights, orchard
 from hwangmod.scene.draws import count_check
 
-# A preset's own default RGB quality: the cheapest setting bench/quality.py measured to reach 35 dB PSNR on
-# fruit pixels at 640x480 (docs/rendering.md, "Sample budgets"). A key a job's [render] sets wins; a key
-# neither sets takes the job default (hwangmod.farm.job). One home for these keys' types and checks.
-RENDER_QUALITY = {
-    "samples": F(int, None, positive),
-    "adaptive_threshold": F(float, None, non_negative),  # 0 = adaptive sampling off
-    "denoiser": F("choice", None, choices=tuple(DENOISERS)),
-    "light_bounces": F(int, None, non_negative),
-}
-
+# "render": a preset's own default RGB quality, the cheapest setting bench/quality.py measured to reach
+# 35 dB PSNR on fruit pixels at 640x480 (docs/rendering.md, "Sample budgets"); a job's [render] key wins.
 SCHEMA = {
     "scene": {
         "name": F(str, "scene"),
