@@ -19,6 +19,12 @@ Filters: ``min_visib_fract`` (instances below are dropped), ``classes`` (obj_ids
 without instances are kept unless ``skip_empty``. Loading decodes only what is asked for; ``cache=True``
 keeps the decoded (resized) images in memory, so epochs after the first cost no decoding.
 ``MixedDataset`` draws from several datasets by ratio (e.g. virtual 7 : real 3), deterministically.
+In a ``torch.utils.data.DataLoader`` pass ``collate_fn=hwangmod.data.collate`` (fruit counts vary)::
+
+    loader = DataLoader(BopDataset(root, "train_pbr", size=(640, 480)), batch_size=8, shuffle=True,
+                        collate_fn=collate)
+    for batch in loader:  # batch["image"]: (8, 3, 480, 640); batch["boxes"]: a list of 8 (N_i, 4) tensors
+        ...
 """
 
 from __future__ import annotations
@@ -194,6 +200,38 @@ def to_torch(item: dict) -> dict:
             out[k] = torch.from_numpy(v)
         else:
             out[k] = v
+    return out
+
+
+BATCHED = ("image", "K", "depth", "scene_id", "im_id")
+
+
+def collate(items: list[dict]) -> dict:
+    """``collate_fn`` for a ``torch.utils.data.DataLoader`` over BopDataset, MixedDataset or ShardDataset
+    items (numpy or :func:`to_torch` items; needs hwangmod[train]). Fruit counts differ from image to image,
+    so the default collate cannot stack the per-instance fields. Returns a dict: ``image`` (B, 3, H, W)
+    float in [0, 1], ``K`` (B, 3, 3), ``depth`` (B, H, W) when present, ``scene_id`` and ``im_id`` (B,)
+    stacked (images must share a size: pass ``size=``); every per-instance field (``obj_ids``, ``boxes``,
+    ``boxes_visib``, ``R``, ``t``, ``visib_fract``, ``gt_ids``, masks) as a list of B tensors, one per image,
+    with N_i rows each (N_i = 0 for an image without fruit)."""
+    from hwangmod.errors import require
+
+    torch = require("torch", "train")
+    if not items:
+        raise HwangmodError("collate needs at least one item")
+    items = [it if torch.is_tensor(it["image"]) else to_torch(it) for it in items]
+    shapes = {tuple(it["image"].shape) for it in items}
+    if len(shapes) > 1:
+        raise HwangmodError(f"images of one batch differ in size {sorted(shapes)}: give the dataset size=(W, H)")
+    out = {}
+    for k in items[0]:
+        vals = [it[k] for it in items]
+        if k in ("scene_id", "im_id"):
+            out[k] = torch.tensor([int(v) for v in vals])
+        elif k in BATCHED:
+            out[k] = torch.stack(vals)
+        else:
+            out[k] = vals
     return out
 
 
