@@ -5,9 +5,16 @@ the same packed state rows, called through ctypes.
 Built on first use with the system C compiler (``$CC``, else Python's, else ``cc``; ``-O2
 -ffp-contract=off``, so no fused multiply-add changes a rounding) into ``$HWANGMOD_CACHE`` (default
 ``~/.cache/hwangmod``), keyed by a hash of the source and the platform; nothing is installed. Where no compiler works the
-tracker falls back to numpy (:func:`load` returns None and :func:`status` says why). The Hungarian step
-stays scipy's ``linear_sum_assignment`` (called between the kernel's two phases), so ties are broken
-exactly as in the numpy path and the published code.
+tracker falls back to numpy (:func:`load` returns None and :func:`status` says why).
+
+Loading a shared object runs its code, so the cache is trusted only when it is private: the folder is
+created 0700, and a folder or kernel file not owned by this user, or writable by group or others, is never
+loaded (the kernel is then built in a private temporary folder, and :func:`status` says why). The build is
+atomic (a temporary name in the same folder, then ``os.replace``). A kernel file that fails to load or
+lacks ``sort_step`` means the numpy path, which gives the same tracks; :func:`status` names the file.
+
+The Hungarian step stays scipy's ``linear_sum_assignment`` (called between the kernel's two phases), so
+ties are broken exactly as in the numpy path and the published code.
 
 Units and layout as :mod:`hwangmod.track.sort`: boxes [x1, y1, x2, y2] px, one row of ``N_COLS`` doubles
 and one of 6 int64 per track. Imports numpy and the standard library only (and the C compiler, once).
@@ -15,18 +22,19 @@ and one of 6 int64 per track. Imports numpy and the standard library only (and t
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import hashlib
 import os
 import platform
+import shutil
+import stat
 import subprocess
 import sysconfig
 import tempfile
 from pathlib import Path
 
 import numpy as np
-
-from hwangmod.atomic import atomic_path
 
 # ctl (int64) slots shared with the C code
 N, ND, PHASE, K_LSA, FRAME, MIN_HITS, MAX_AGE, NEXT_ID, FLAGS, N_OUT = range(10)
@@ -240,34 +248,105 @@ def _compiler() -> str:
     return os.environ.get("CC") or (sysconfig.get_config_var("CC") or "cc").split()[0]
 
 
+def cache_dir() -> Path:
+    """``$HWANGMOD_CACHE``, else ``~/.cache/hwangmod`` (RuntimeError where there is no home folder)."""
+    return Path(os.environ.get("HWANGMOD_CACHE") or Path.home() / ".cache" / "hwangmod")
+
+
+def kernel_name() -> str:
+    """The kernel's file name: a hash of the source and the platform, so an edit or another machine rebuilds."""
+    digest = hashlib.sha256(f"{SOURCE}{platform.machine()}{platform.system()}".encode()).hexdigest()[:16]
+    return f"sort_kernel-{digest}{sysconfig.get_config_var('SHLIB_SUFFIX') or '.so'}"
+
+
+def untrusted(path: Path, kind: str) -> str | None:
+    """Why ``path`` (the cache folder, ``kind="folder"``, or a kernel file) must not be loaded from, or None
+    where it is private: a folder / regular file (links followed) owned by this user and writable by no
+    one else. Ownership and mode are POSIX notions: elsewhere only the kind is checked."""
+    st = os.stat(path)
+    if not (stat.S_ISDIR if kind == "folder" else stat.S_ISREG)(st.st_mode):
+        return f"{kind} {path} is not a {'folder' if kind == 'folder' else 'regular file'}"
+    if os.name != "posix":
+        return None
+    if st.st_uid != os.getuid():
+        return f"{kind} {path} is owned by uid {st.st_uid}, not by this user (uid {os.getuid()})"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"{kind} {path} is writable by group/others (mode {stat.S_IMODE(st.st_mode):04o})"
+    return None
+
+
 def _build(path: Path) -> None:
+    """Compile :data:`SOURCE` to ``path``, atomically: to a fresh temporary name in the same folder, made
+    private (0700, whatever the umask), then ``os.replace``; a failed compile leaves nothing behind."""
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "sort_kernel.c"
         src.write_text(SOURCE)
-        with atomic_path(path) as out:
-            subprocess.run([_compiler(), "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-o", str(out), str(src),
-                            "-lm"], check=True, capture_output=True, timeout=120)
+        fd, out = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        os.close(fd)
+        try:
+            subprocess.run([_compiler(), "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-o", out, str(src), "-lm"],
+                           check=True, capture_output=True, timeout=120)
+            os.chmod(out, 0o700)
+            os.replace(out, path)
+        finally:
+            if os.path.lexists(out):
+                os.unlink(out)
+
+
+def _cached() -> tuple[Path | None, str | None]:
+    """(the kernel in the private cache folder, built there if absent; None) or (None, why the cache is
+    refused). The folder is created 0700; a folder or kernel file that is not private is never loaded."""
+    try:
+        cache = cache_dir()
+        try:
+            cache.mkdir(mode=0o700, parents=True)
+            os.chmod(cache, 0o700)  # the umask only removes bits, but say it outright
+        except FileExistsError:
+            pass
+        why = untrusted(cache, "folder")
+        if why:
+            return None, why
+        path = cache / kernel_name()
+        if os.path.lexists(path):
+            why = untrusted(path, "kernel file")
+            return (None, why) if why else (path, None)
+    except (OSError, RuntimeError) as err:  # no home folder, a read-only parent, a dangling link ...
+        return None, f"cache folder unusable: {err}"
+    _build(path)  # outside the try: a failed compile is the numpy fallback, not a second build elsewhere
+    return path, None
+
+
+def _open(path: Path):
+    fn = ctypes.CDLL(str(path)).sort_step  # the function keeps its library alive
+    fn.restype = ctypes.c_int
+    fn.argtypes = [ctypes.c_void_p] * 13
+    return fn
 
 
 def load():
-    """The compiled ``sort_step`` (a ctypes function), or None where it cannot be built (see :func:`status`)."""
+    """The compiled ``sort_step`` (a ctypes function), or None where it cannot be built or loaded (see
+    :func:`status`). Only a private cache is trusted; where it is refused the kernel is built in a private
+    temporary folder (``tempfile.mkdtemp``, 0700, removed at exit). Never raises for a bad kernel file."""
     if "fn" in _CACHE:
         return _CACHE["fn"]
-    fn = None
+    fn = path = why = None
+    stage = "no compiled kernel"
     try:
-        digest = hashlib.sha256(f"{SOURCE}{platform.machine()}{platform.system()}".encode()).hexdigest()[:16]
-        cache = Path(os.environ.get("HWANGMOD_CACHE") or Path.home() / ".cache" / "hwangmod")
-        path = cache / f"sort_kernel-{digest}{sysconfig.get_config_var('SHLIB_SUFFIX') or '.so'}"
-        if not path.exists():
+        path, why = _cached()
+        if path is None:
+            tmp = tempfile.mkdtemp(prefix="hwangmod-kernel-")
+            # removed at exit, not now: glibc's dlopen matches loaded libraries by inode, so a deleted
+            # kernel's reused inode could hand this kernel to a later dlopen of another file
+            atexit.register(shutil.rmtree, tmp, True)
+            path = Path(tmp) / kernel_name()
             _build(path)
-        lib = ctypes.CDLL(str(path))
-        fn = lib.sort_step
-        fn.restype = ctypes.c_int
-        fn.argtypes = [ctypes.c_void_p] * 13
-        _CACHE["status"] = f"compiled kernel {path}"
-    except (OSError, RuntimeError, subprocess.SubprocessError, ValueError) as err:  # RuntimeError: no home folder
-        detail = getattr(err, "stderr", b"") or b""
-        _CACHE["status"] = f"numpy (no compiled kernel: {err} {detail.decode(errors='replace')[:200]})".strip()
+        stage = f"kernel {path} failed to load"
+        fn = _open(path)
+        _CACHE["status"] = f"compiled kernel {path}" + (f" (private temporary folder; cache refused: {why})" if why else "")
+    except (OSError, AttributeError, RuntimeError, subprocess.SubprocessError, ValueError) as err:
+        detail = (getattr(err, "stderr", b"") or b"").decode(errors="replace")[:200]
+        refused = f"; cache refused: {why}" if why else ""
+        _CACHE["status"] = f"numpy ({stage}: {err} {detail}".strip() + f"{refused})"
     _CACHE["fn"] = fn
     return fn
 
