@@ -13,6 +13,7 @@ their libraries inside the run functions.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from hwangmod import __version__, stats
@@ -47,8 +48,18 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def quiet_opencv() -> None:
+    """OpenCV's own ``[ WARN:0@…]`` lines (a file it cannot open, a PNG buffer it finds incomplete) are not
+    the program's output: hwangmod reports those files itself. Errors only, for this process and its workers."""
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:  # already imported (a library caller, the tests): the variable comes too late
+        cv2.setLogLevel(2)  # LOG_LEVEL_ERROR
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    quiet_opencv()
     try:
         return args.func(args)
     except HwangmodError as err:

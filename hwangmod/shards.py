@@ -28,6 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from hwangmod.bop.images import decode
 from hwangmod.data import build_item, class_filter, is_empty, keep_instances, resize_rgb, to_torch
 from hwangmod.errors import FormatError, HwangmodError
 
@@ -80,10 +81,10 @@ def iter_samples(path):
 
 
 def _decode(buf: bytes, flags, what: str, key: str):
-    im = cv2.imdecode(np.frombuffer(buf, np.uint8), flags)
-    if im is None:
-        raise FormatError(f"sample {key}: {what} is not a readable image")
-    return im
+    try:
+        return decode(buf, flags)
+    except FormatError as exc:
+        raise FormatError(f"sample {key}: {what} is {exc.message}") from None
 
 
 class ShardDataset:

@@ -3,12 +3,23 @@ on the terminal, checks up front, help text for every flag, readable output, a Q
 
 from __future__ import annotations
 
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
 import pytest
 
-from conftest import write_job
+from conftest import REPO, needs_bpy, write_job
+from hwangmod.bop import images
+from hwangmod.bop.layout import DatasetLayout
 from hwangmod.cli import main
 from hwangmod.data import BopDataset
+from hwangmod.errors import FormatError
 from hwangmod.farm.runner import render_job
+from hwangmod.render.device import nvidia_driver_present as device_driver
 
 SPLIT = "train_pbr"
 
@@ -70,3 +81,75 @@ def test_collate_batches_shard_items_and_refuses_mixed_sizes(ds, tmp_path, capsy
     assert got == [len(ref[i]["obj_ids"]) for i in range(len(ref))]
     with pytest.raises(HwangmodError, match="size=\\(W, H\\)"):
         collate([ref[0], BopDataset(ds, SPLIT, size=(48, 36))[0]])
+
+
+# ---------------------------------------------------------------- item 3: noise that is not the program's
+
+
+def _hwangmod(*argv, env=None):
+    return subprocess.run([sys.executable, "-m", "hwangmod", *map(str, argv)], cwd=REPO, capture_output=True,
+                          text=True, timeout=300, env={"PATH": "/usr/bin:/bin", **(env or {})})
+
+
+def _cut(path, keep=2 / 3):
+    b = Path(path).read_bytes()
+    Path(path).write_bytes(b[: int(len(b) * keep)])
+
+
+def test_calibrate_with_a_literal_glob_is_one_line_without_opencv_noise(tmp_path):
+    r = _hwangmod("calibrate", tmp_path / "shots" / "*.png", "--board", "9x6", "--square", "25")
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.count("\n") == 1 and "no file matches this pattern" in r.stderr and "WARN" not in r.stderr
+
+
+def test_calibrate_expands_a_pattern_the_shell_left_alone(tmp_path, capsys):
+    from test_real import _board_photo
+
+    from hwangmod.geometry import look_at
+
+    rng = np.random.default_rng(1)
+    centre = np.array([9 * 25 / 2, 6 * 25 / 2, 0.0])
+    for k in range(4):
+        eye = centre + np.array([rng.uniform(-150, 150), rng.uniform(-120, 120), -rng.uniform(380, 520)])
+        R, t = look_at(eye, centre, up=(0, -1, 0), roll_rad=rng.uniform(-0.3, 0.3))
+        cv2.imwrite(str(tmp_path / f"board_{k}.png"), _board_photo(R, t, rng))
+    _cut(tmp_path / "board_3.png")
+    out = tmp_path / "camera.json"
+    rc, cap = _run(["calibrate", str(tmp_path / "board_*.png"), "--board", "9x6", "--square", "25", "--out", str(out)],
+                   capsys)
+    assert rc == 0 and out.exists()
+    assert cap.out.count("used ") == 3 and "board_3.png: not a readable image (truncated" in cap.out
+    assert "warning" not in cap.err  # a good calibration gets no warning
+
+
+def test_corrupt_images_are_reported_once_by_hwangmod_not_by_opencv(ds, tmp_path):
+    bad = tmp_path / "bad"
+    shutil.copytree(ds, bad)
+    sl = DatasetLayout(bad).scene(SPLIT, 0)
+    _cut(sl.find_rgb(0))
+    _cut(sl.depth(1))
+    _cut(sl.mask_visib(1, 0))
+    r = _hwangmod("validate", bad)
+    assert r.returncode == 1 and r.stderr == ""
+    assert "truncated" in r.stdout
+    for load in (lambda: images.load_rgb(sl.find_rgb(0)), lambda: images.load_depth(sl.depth(1), 1.0),
+                 lambda: images.load_mask(sl.mask_visib(1, 0))):
+        with pytest.raises(FormatError, match="not a readable image \\(truncated"):
+            load()
+    crc = bytearray(sl.mask(0, 0).read_bytes())
+    crc[40] ^= 0xFF
+    assert "CRC error" in images.damage(bytes(crc)) and images.damage(sl.mask(1, 1).read_bytes()) is None
+
+
+@needs_bpy
+def test_cycles_backend_noise_stays_off_the_terminal(tmp_path):
+    code = ("import bpy; from hwangmod.render import device; "
+            "prefs = bpy.context.preferences.addons['cycles'].preferences; "
+            "[device._gpus(prefs, k) for k in ('CUDA', 'HIP')]; print('done')")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip().endswith("done"), r.stderr
+    assert "initialization failed" not in r.stdout + r.stderr
+    if not device_driver():
+        job = write_job(tmp_path, "cuda", scenes=1, views=1, width=32, height=24, samples=1, extra='device = "cuda"\n')
+        r = _hwangmod("render", job, "--no-progress")
+        assert r.returncode == 2 and "no CUDA GPU" in r.stderr and "CUEW" not in r.stdout + r.stderr

@@ -11,6 +11,7 @@ per-image errors).
 
 from __future__ import annotations
 
+import glob as globmod
 import json
 import re
 from pathlib import Path
@@ -20,6 +21,7 @@ import numpy as np
 
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import jsonio
+from hwangmod.bop.images import read_image
 from hwangmod.bop.layout import CAMERA_CALIBRATION
 from hwangmod.errors import FormatError, HwangmodError
 
@@ -47,6 +49,31 @@ def find_corners(gray: np.ndarray, cols: int, rows: int):
     return cv2.cornerSubPix(gray, c.astype(np.float32), (5, 5), (-1, -1), crit)
 
 
+_MAGIC = re.compile(r"[*?[]")
+
+
+def expand_patterns(names) -> list[Path]:
+    """The image paths: a name that is no file but a glob pattern (``shots/*.png`` quoted, or from a shell
+    that does not expand) stands for the files it matches, sorted; one that matches nothing stays as given."""
+    out = []
+    for n in names:
+        hits = sorted(globmod.glob(str(n))) if not Path(n).exists() and _MAGIC.search(str(n)) else []
+        out += [Path(h) for h in hits] or [Path(n)]
+    return out
+
+
+def _gray(p: Path, rejected: list) -> np.ndarray | None:
+    """The image as greyscale, or None with the reason appended to ``rejected``."""
+    try:
+        return read_image(p, cv2.IMREAD_GRAYSCALE)
+    except FormatError as exc:
+        why = exc.message
+        if why == "file not found" and _MAGIC.search(str(p)):
+            why = "no file matches this pattern"
+        rejected.append({"image": str(p), "reason": why})
+        return None
+
+
 def calibrate(images, board: str, square_mm: float, charuco: bool = False) -> dict:
     if square_mm <= 0:
         raise HwangmodError(f"--square must be positive, got {square_mm}")
@@ -55,11 +82,9 @@ def calibrate(images, board: str, square_mm: float, charuco: bool = False) -> di
         return _calibrate_charuco(images, cols, rows, square_mm)
     obj = board_points(cols, rows, square_mm)
     obj_pts, img_pts, used, rejected, size = [], [], [], [], None
-    for p in images:
-        p = Path(p)
-        im = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+    for p in expand_patterns(images):
+        im = _gray(p, rejected)
         if im is None:
-            rejected.append({"image": str(p), "reason": "not a readable image"})
             continue
         if size is None:
             size = im.shape[::-1]
@@ -96,10 +121,9 @@ def _calibrate_charuco(images, cols, rows, square_mm):
     board = aruco.CharucoBoard((cols, rows), square_mm, 0.75 * square_mm, dictionary)
     det = aruco.CharucoDetector(board)
     obj_pts, img_pts, used, rejected, size = [], [], [], [], None
-    for p in images:
-        im = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+    for p in expand_patterns(images):
+        im = _gray(p, rejected)
         if im is None:
-            rejected.append({"image": str(p), "reason": "not a readable image"})
             continue
         size = size or im.shape[::-1]
         corners, ids, _, _ = det.detectBoard(im)

@@ -64,16 +64,56 @@ def _write(path: Path, im: np.ndarray, params=()) -> None:
     write_bytes_atomic(path, buf.tobytes())
 
 
-def _read(path, flags) -> np.ndarray:
+_PNG_SIG = b"\x89PNG\r\n\x1a\n"
+
+
+def damage(data) -> str | None:
+    """Why PNG or JPEG bytes cannot decode cleanly (truncated, a chunk's CRC, no end-of-image marker),
+    found from the file's structure before the decoder sees it: libpng and libjpeg print such damage on
+    the terminal themselves. None when the structure is whole (or the format is neither)."""
+    b = memoryview(data).cast("B")
+    if bytes(b[:8]) == _PNG_SIG:
+        i = 8
+        while i + 12 <= len(b):
+            n, tag = int.from_bytes(b[i : i + 4], "big"), bytes(b[i + 4 : i + 8])
+            if i + 12 + n > len(b):
+                return f"truncated: chunk {tag.decode('latin-1')!r} at byte {i} needs {n + 12} bytes"
+            if zlib.crc32(b[i + 4 : i + 8 + n]) & 0xFFFFFFFF != int.from_bytes(b[i + 8 + n : i + 12 + n], "big"):
+                return f"CRC error in chunk {tag.decode('latin-1')!r} at byte {i}"
+            if tag == b"IEND":
+                return None
+            i += 12 + n
+        return "truncated: no PNG IEND chunk"
+    if bytes(b[:2]) == b"\xff\xd8":
+        raw = bytes(b)
+        if raw.rfind(b"\xff\xd9") < raw.rfind(b"\xff\xda"):  # the last scan has no end-of-image after it
+            return "truncated: no JPEG end-of-image marker"
+    return None
+
+
+def decode(data, flags, path=None) -> np.ndarray:
+    """PNG/JPEG bytes -> the OpenCV image (``flags``: cv2.IMREAD_*); FormatError naming the damage."""
+    data = np.frombuffer(data, np.uint8)
+    why = damage(data) if data.size else "empty file"
+    im = cv2.imdecode(data, flags) if why is None else None
+    if im is None:
+        raise FormatError(f"not a readable image ({why or 'wrong format'})", path)
+    return im
+
+
+def read_image(path, flags) -> np.ndarray:
+    """An image file as OpenCV decodes it (``flags``: cv2.IMREAD_*); FormatError when missing or damaged."""
     path = Path(path)
     try:
-        data = np.frombuffer(path.read_bytes(), np.uint8)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise FormatError("file not found", path) from None
-    im = cv2.imdecode(data, flags) if data.size else None
-    if im is None:
-        raise FormatError("not a readable image (truncated or wrong format)", path)
-    return im
+    except OSError as exc:
+        raise FormatError(f"cannot read: {exc.strerror}", path) from None
+    return decode(data, flags, path)
+
+
+_read = read_image
 
 
 def depth_mm_to_png(depth_mm: np.ndarray, depth_scale: float) -> tuple[np.ndarray, int]:
@@ -145,7 +185,7 @@ def header_size(path) -> tuple[int, int]:
     try:
         with open(path, "rb") as fh:
             head = fh.read(65536)
-            if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+            if head[:8] == _PNG_SIG and head[12:16] == b"IHDR":
                 return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
             if head[:2] == b"\xff\xd8":
                 data = head + fh.read()

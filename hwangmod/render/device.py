@@ -10,6 +10,12 @@ Needs bpy (only ``hwangmod/render/`` imports it).
 
 from __future__ import annotations
 
+import contextlib
+import os
+import re
+import sys
+import tempfile
+
 from hwangmod.errors import HwangmodError
 
 DEVICES = ("auto", "cpu", "cuda", "optix")
@@ -25,10 +31,40 @@ def nvidia_driver_present() -> bool:
     return Path("/dev/nvidiactl").exists() or ctypes.util.find_library("cuda") is not None
 
 
+# Cycles' lines when a GPU backend's library is missing (CUDA, HIP, ...): noise, not the program's.
+_BACKEND_NOISE = re.compile(rb"EW initialization failed")
+
+
+@contextlib.contextmanager
+def _drop_backend_noise():
+    """Cycles logs "CUEW initialization failed" (and HIPEW ...) from C on stdout/stderr while it looks for
+    GPUs; drop those lines, pass every other one through."""
+    saved, spools = [], []
+    for fd, stream in ((1, sys.stdout), (2, sys.stderr)):
+        stream.flush()
+        spool = tempfile.TemporaryFile()
+        saved.append((fd, os.dup(fd), stream))
+        spools.append(spool)
+        os.dup2(spool.fileno(), fd)
+    try:
+        yield
+    finally:
+        for (fd, old, stream), spool in zip(saved, spools):
+            os.dup2(old, fd)
+            os.close(old)
+            spool.seek(0)
+            kept = b"".join(ln for ln in spool.read().splitlines(keepends=True) if not _BACKEND_NOISE.search(ln))
+            spool.close()
+            if kept:
+                stream.buffer.write(kept) if hasattr(stream, "buffer") else stream.write(kept.decode(errors="replace"))
+                stream.flush()
+
+
 def _gpus(prefs, kind: str) -> list:
     try:
         prefs.compute_device_type = kind
-        prefs.refresh_devices()
+        with _drop_backend_noise():
+            prefs.refresh_devices()
         return [d for d in prefs.get_devices_for_type(kind) if d.type == kind]
     except (TypeError, ValueError, RuntimeError):  # this Blender build lacks the backend
         return []
@@ -43,7 +79,11 @@ def select_device(bpy, want: str = "auto") -> str:
         sc.cycles.device = "CPU"
         return "CPU"
     prefs = bpy.context.preferences.addons["cycles"].preferences
-    kinds = (AUTO_ORDER if nvidia_driver_present() else ()) if want == "auto" else (want.upper(),)
+    driver = nvidia_driver_present()
+    kinds = (AUTO_ORDER if driver else ()) if want == "auto" else (want.upper(),)
+    if want != "auto" and not driver:
+        raise HwangmodError(f"[render] device = {want!r}, but Cycles finds no {want.upper()} GPU here (no NVIDIA "
+                            "driver); use \"auto\" or \"cpu\"")
     for kind in kinds:
         gpus = _gpus(prefs, kind)
         if gpus:
