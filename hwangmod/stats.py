@@ -161,7 +161,29 @@ def format_table(stats: dict) -> str:
     w = [max(len(c), *(len(r[i]) for r in rows)) if rows else len(c) for i, c in enumerate(cols)]
     lines = ["  ".join(c.ljust(w[i]) for i, c in enumerate(cols))]
     lines += ["  ".join(v.ljust(w[i]) for i, v in enumerate(r)) for r in rows]
-    return "\n".join(lines)
+    return "\n".join(lines + TABLE_LEGEND)
+
+
+TABLE_LEGEND = [
+    "hidden, <0.1 ... >=0.9: instances by visib_fract, the visible share of the fruit (hidden: none visible)",
+    f"images: those showing the class / all; dist p50: median camera distance; <={HARVEST_RANGE_MM:.0f}mm: "
+    "share within harvest range",
+]
+MAX_BARS = 20  # a histogram plot's bars at most
+
+
+def histogram_bars(hists: list[Hist], max_bars: int = MAX_BARS) -> tuple[np.ndarray, list[np.ndarray]]:
+    """(left edges, [counts per histogram]): the range any of ``hists`` (same edges) occupies, merged into
+    at most ``max_bars`` equal bars shared by all, so the classes' bars line up."""
+    k = np.flatnonzero(sum(h.counts for h in hists)) if hists else np.zeros(0, int)
+    if not k.size:
+        return np.zeros(0), [np.zeros(0, np.int64) for _ in hists]
+    edges_all = hists[0].edges
+    lo, hi = max(k[0] - 1, 0), min(k[-1] + 1, len(edges_all) - 1)
+    step = max(1, -(-(hi - lo + 1) // max_bars))
+    edges = edges_all[lo:hi + 1:step]
+    starts = np.arange(0, hi - lo + 1, step)
+    return edges, [np.add.reduceat(h.counts[lo + 1:hi + 2], starts)[: len(edges)] for h in hists]
 
 
 def write_plots(stats: dict, out_dir) -> list[Path]:
@@ -170,6 +192,7 @@ def write_plots(stats: dict, out_dir) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -183,21 +206,24 @@ def write_plots(stats: dict, out_dir) -> list[Path]:
             centres = (VISIB_BINS[:-1] + VISIB_BINS[1:]) / 2
             ax[0, 0].step(centres, c.visib_hist, where="mid", label=f"{name} (+{c.hidden} hidden)", color=col)
             ax[0, 1].bar([f"{b}\n{name}" for b in c.bands], list(c.bands.values()), color=col, alpha=0.8)
-            for a, h, label in ((ax[1, 0], c.distance, "distance to camera (mm)"), (ax[1, 1], c.box_w, "bbox_obj width (px)")):
-                k = np.flatnonzero(h.counts)
-                if k.size:
-                    lo, hi = max(k[0] - 1, 0), min(k[-1] + 1, len(h.edges) - 1)
-                    step = max(1, (hi - lo) // 40)
-                    edges = h.edges[lo:hi + 1:step]
-                    vals = np.add.reduceat(h.counts[lo + 1:hi + 2], np.arange(0, hi - lo + 1, step))[: len(edges)]
+        for a, attr, label in ((ax[1, 0], "distance", "distance to camera (mm)"), (ax[1, 1], "box_w", "bbox_obj width (px)")):
+            edges, counts = histogram_bars([getattr(c, attr) for c in raw.values()])
+            for name, vals in zip(raw, counts):
+                if edges.size:
                     a.bar(edges, vals, width=(edges[1] - edges[0]) if len(edges) > 1 else 1.0, align="edge",
-                          alpha=0.6, color=col, label=name)
-                a.set_xlabel(label)
+                          alpha=0.6, color=colours.get(name), label=name)
+            a.set_xlabel(label)
         ax[1, 0].axvline(HARVEST_RANGE_MM, color="k", ls="--", lw=1, label="harvest range")
         ax[0, 0].set_xlabel("visib_fract")
         ax[0, 0].set_ylabel("instances")
         ax[0, 1].set_title("occlusion bands")
         ax[0, 1].tick_params(axis="x", labelsize=7)
+        ax[0, 0].set_title("visibility of the instances")
+        ax[1, 0].set_title("camera distance")
+        ax[1, 1].set_title("box width")
+        for a in ax.ravel():
+            a.yaxis.set_major_locator(MaxNLocator(integer=True))  # counts: whole numbers
+            a.set_ylabel("instances")
         for a in (ax[0, 0], ax[1, 0], ax[1, 1]):
             a.legend(fontsize=8)
         fig.suptitle(f"{s}: {st['images']} images in {st['scenes']} scenes")
@@ -212,10 +238,10 @@ def write_plots(stats: dict, out_dir) -> list[Path]:
 def add_parser(sub) -> None:
     """Register the ``stats`` subcommand on an argparse subparsers object."""
     p = sub.add_parser("stats", help="class, occlusion, distance and box statistics of a BOP dataset")
-    p.add_argument("dataset")
-    p.add_argument("--split", action="append")
-    p.add_argument("--json", action="store_true")
-    p.add_argument("--plots", metavar="OUT_DIR")
+    p.add_argument("dataset", help="BOP dataset folder")
+    p.add_argument("--split", action="append", help="split to summarise (repeat for several; default: all)")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.add_argument("--plots", metavar="OUT_DIR", help="write PNG plots (classes, occlusion, distance, boxes) there")
     p.set_defaults(func=run)
 
 

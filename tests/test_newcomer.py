@@ -3,6 +3,7 @@ on the terminal, checks up front, help text for every flag, readable output, a Q
 
 from __future__ import annotations
 
+import argparse
 import shutil
 import subprocess
 import sys
@@ -15,7 +16,7 @@ import pytest
 from conftest import REPO, needs_bpy, write_job
 from hwangmod.bop import images
 from hwangmod.bop.layout import DatasetLayout
-from hwangmod.cli import main
+from hwangmod.cli import build_parser, main
 from hwangmod.data import BopDataset
 from hwangmod.errors import FormatError
 from hwangmod.farm.runner import render_job
@@ -153,3 +154,101 @@ def test_cycles_backend_noise_stays_off_the_terminal(tmp_path):
         job = write_job(tmp_path, "cuda", scenes=1, views=1, width=32, height=24, samples=1, extra='device = "cuda"\n')
         r = _hwangmod("render", job, "--no-progress")
         assert r.returncode == 2 and "no CUDA GPU" in r.stderr and "CUEW" not in r.stdout + r.stderr
+
+
+# ---------------------------------------------------------------- item 4: checked up front
+
+
+def test_mesh_prepare_writes_models_and_models_eval_inside_out(tmp_path, capsys, monkeypatch):
+    from hwangmod.bop.ply import write_bop_ply
+    from hwangmod.mesh import procedural
+
+    scan = tmp_path / "scan.ply"
+    write_bop_ply(scan, procedural.citrus_scan("ripe", seed=5, subdivisions=4), binary=True)
+    monkeypatch.chdir(tmp_path)
+    rc, cap = _run(["mesh", "prepare", str(scan), "--obj-id", "1", "--out", "my_models", "--target-faces", "800"],
+                   capsys)
+    assert rc == 0, cap.err
+    X = tmp_path / "my_models"
+    assert {p.relative_to(X).as_posix() for p in X.rglob("*") if p.is_file()} == {
+        "models/obj_000001.ply", "models/models_info.json", "models_eval/obj_000001.ply", "models_eval/models_info.json"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["my_models", "scan.ply"]  # nothing outside X
+    ds = tmp_path / "ds"  # a folder named models/ is a dataset's models folder: models_eval/ beside it
+    assert _run(["mesh", "prepare", str(scan), "--out", str(ds / "models"), "--target-faces", "800"], capsys)[0] == 0
+    assert (ds / "models" / "obj_000001.ply").exists() and (ds / "models_eval" / "models_info.json").exists()
+
+
+def _fake_calibration(rms, k3):
+    return {"width": 640, "height": 480, "K": np.array([[600.0, 0, 320], [0, 600, 240], [0, 0, 1]]),
+            "dist": np.array([-0.1, 0.05, 0.0, 0.0, k3]), "rms_px": rms, "images": [], "rejected": []}
+
+
+@pytest.mark.parametrize("rms, k3, words", [(2.6, 605.0, ["RMS 2.60 px > 1 px", "k3 = 605 is implausible"]),
+                                            (2.6, 0.1, ["RMS 2.60 px"]), (0.3, -50.0, ["k3 = -50"]), (0.3, 0.1, [])])
+def test_calibrate_warns_on_a_poor_fit_in_one_line(tmp_path, capsys, monkeypatch, rms, k3, words):
+    from hwangmod.annotate import calibrate as cal
+
+    monkeypatch.setattr(cal, "calibrate", lambda *a, **k: _fake_calibration(rms, k3))
+    rc, cap = _run(["calibrate", "a.png", "--board", "9x6", "--square", "25", "--out", str(tmp_path / "camera.json")],
+                   capsys)
+    assert rc == 0 and (tmp_path / "camera.json").exists()
+    if not words:
+        assert cap.err == ""
+        return
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hwangmod: warning: poor calibration")
+    assert all(w in lines[0] for w in words) and ("k3" in lines[0]) == (abs(k3) > 10)
+
+
+# ---------------------------------------------------------------- item 5: help and output
+
+# commands whose modules others are changing (hwangmod/farm/, hwangmod/validate/): their missing help is theirs
+HELP_PENDING = {("render", "--no-progress"), ("validate", "dataset"), ("validate", "--json"),
+                ("jobs status", "job"), ("jobs status", "--out"), ("jobs status", "--scenes"),
+                ("jobs status", "--json"), ("merge", "out"), ("merge", "sources")}
+
+
+def _arguments(parser, path=()):
+    """(command path, option or positional name, help) of every argument of every (sub)command."""
+    for a in parser._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sp in a.choices.items():
+                yield from _arguments(sp, (*path, name))
+        elif not isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+            yield " ".join(path), (a.option_strings[-1] if a.option_strings else a.dest), a.help
+
+
+def test_every_option_of_every_command_has_help():
+    args = list(_arguments(build_parser()))
+    assert len(args) > 150
+    missing = {(c, o) for c, o, h in args if not h or h == argparse.SUPPRESS or not h.strip()}
+    assert missing <= HELP_PENDING, sorted(missing - HELP_PENDING)
+    for cmd, opt in (("train", "--epochs"), ("train", "--batch"), ("train", "--lr"), ("train", "--split"),
+                     ("stats", "--split"), ("stats", "--plots"), ("mesh prepare", "--out")):
+        assert dict(((c, o), h) for c, o, h in args)[(cmd, opt)]
+
+
+def test_stats_table_has_a_legend_and_plots_have_whole_number_counts(ds, tmp_path, capsys, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    from hwangmod import stats
+
+    rc, cap = _run(["stats", str(ds)], capsys)
+    assert rc == 0
+    legend = cap.out.strip().splitlines()[-2:]
+    assert "hidden, <0.1 ... >=0.9: instances by visib_fract" in legend[0] and "none visible" in legend[0]
+    assert "dist p50: median camera distance" in legend[1]
+    figs = []
+    monkeypatch.setattr(plt, "close", figs.append)
+    assert _run(["stats", str(ds), "--plots", str(tmp_path / "p")], capsys)[0] == 0
+    (fig,) = figs
+    for ax in fig.axes:
+        ticks = [t for t in ax.get_yticks() if ax.get_ylim()[0] <= t <= ax.get_ylim()[1]]
+        assert ticks and all(float(t).is_integer() for t in ticks), (ax.get_title(), ticks)
+        assert ax.get_title()
+    for ax in fig.axes[2:]:
+        assert 1 <= len(ax.patches) <= 2 * stats.MAX_BARS  # two classes, at most MAX_BARS bars each
+    h = stats.Hist(0.0, 10000.0, 5.0)
+    h.add(np.linspace(150, 4000, 500))
+    edges, (counts,) = stats.histogram_bars([h])
+    assert len(edges) <= stats.MAX_BARS and counts.sum() == 500

@@ -137,6 +137,24 @@ def _calibrate_charuco(images, cols, rows, square_mm):
     return _solve(obj_pts, img_pts, used, rejected, size)
 
 
+RMS_WARN_PX = 1.0  # a checkerboard found to sub-pixel accuracy fits far better than this
+K3_WARN = 10.0  # |k3| beyond this is the fit bending the image corners, not a lens
+
+
+def quality_warning(res: dict) -> str | None:
+    """One line when the calibration looks poor (RMS above 1 px, an implausible k3), else None."""
+    why = []
+    if res["rms_px"] > RMS_WARN_PX:
+        why.append(f"RMS {res['rms_px']:.2f} px > {RMS_WARN_PX:g} px")
+    dist = np.asarray(res["dist"], float).ravel()
+    if dist.size >= 5 and abs(dist[4]) > K3_WARN:
+        why.append(f"k3 = {dist[4]:.4g} is implausible (|k3| > {K3_WARN:g})")
+    if not why:
+        return None
+    return (f"poor calibration: {'; '.join(why)}; check --board (inner corners) and --square, and take more "
+            "images with the board tilted and reaching the image corners")
+
+
 def write_calibration(res: dict, out, depth_scale: float = 1.0) -> list[Path]:
     out = Path(out)
     jsonio.save_camera(out, res["width"], res["height"], res["K"], depth_scale)

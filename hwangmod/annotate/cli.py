@@ -7,69 +7,74 @@ the run functions, so ``hwangmod --help`` stays fast.
 
 from __future__ import annotations
 
+import sys
+
 from hwangmod.bop.layout import CAMERA_CALIBRATION, CAMERA_JSON, MODEL_KINDS
 from hwangmod.errors import HwangmodError
+
+_METHOD = "solvePnP method: sqpnp (all points) or ransac (outlier points dropped)"
 
 
 def add_parser(sub) -> None:
     """Register calibrate, annotate, mix and split (in this order) on the top-level subparsers ``sub``."""
     p = sub.add_parser("calibrate", help="camera intrinsics and distortion from checkerboard images")
     p.set_defaults(func=run_calibrate)
-    p.add_argument("images", nargs="+")
+    p.add_argument("images", nargs="+", help="board photos (a quoted pattern such as 'shots/*.png' works too)")
     p.add_argument("--board", required=True, help="inner corners COLSxROWS (ChArUco: squares)")
     p.add_argument("--square", type=float, required=True, help="square side in mm")
     p.add_argument("--charuco", action="store_true", help="a ChArUco board (DICT_5X5_100)")
     p.add_argument("--depth-scale", type=float, default=1.0, help=f"depth_scale written to {CAMERA_JSON}")
-    p.add_argument("--out", default=CAMERA_JSON)
+    p.add_argument("--out", default=CAMERA_JSON, help=f"where to write {CAMERA_JSON} ({CAMERA_CALIBRATION} goes beside it)")
     a = sub.add_parser("annotate", help="label real images with solvePnP poses")
     a.set_defaults(func=run_annotate)
     asub = a.add_subparsers(dest="annotate_cmd", metavar="{add,check,ui}", required=True)
     q = asub.add_parser("add", help="add one image with its 2D-3D point pairs to a split")
-    q.add_argument("dataset")
-    q.add_argument("--split", default="train_real")
-    q.add_argument("--image", required=True)
+    q.add_argument("dataset", help="BOP dataset to add the image to (created if missing)")
+    q.add_argument("--split", default="train_real", help="split to add to (default train_real)")
+    q.add_argument("--image", required=True, help="the photo")
     q.add_argument("--camera", required=True, help=f"{CAMERA_JSON} ({CAMERA_CALIBRATION} beside it adds distortion)")
     q.add_argument("--points", required=True, help="POINTS.json")
-    q.add_argument("--scene", type=int, default=0)
+    q.add_argument("--scene", type=int, default=0, help="scene id to add the image to (default 0)")
     q.add_argument("--models", help=f"models folder (default: the dataset's {MODEL_KINDS[0]}/)")
     q.add_argument("--depth", help=f"sensor depth PNG (units of {CAMERA_JSON} depth_scale)")
-    q.add_argument("--method", choices=["sqpnp", "ransac"], default="sqpnp")
+    q.add_argument("--method", choices=["sqpnp", "ransac"], default="sqpnp", help=_METHOD)
     c = asub.add_parser("check", help="overlays of the posed models to review labels")
-    c.add_argument("dataset")
-    c.add_argument("--split", default="train_real")
-    c.add_argument("--out", required=True)
+    c.add_argument("dataset", help="BOP dataset with labelled images")
+    c.add_argument("--split", default="train_real", help="split to review (default train_real)")
+    c.add_argument("--out", required=True, help="folder for the overlay images")
     u = asub.add_parser("ui", help="label photos in the browser: click points, solve, see the overlay, save")
-    u.add_argument("dataset")
-    u.add_argument("--split", default="train_real")
+    u.add_argument("dataset", help="BOP dataset to label into (created if missing)")
+    u.add_argument("--split", default="train_real", help="split to label into (default train_real)")
     u.add_argument("--images", required=True, help="folder of the photos to label")
     u.add_argument("--camera", required=True, help=f"{CAMERA_JSON} of the photos' camera")
     u.add_argument("--calibration", help=f"distortion ({CAMERA_CALIBRATION}; default: the one beside --camera, if any)")
     u.add_argument("--models", help=f"models folder (default: the dataset's {MODEL_KINDS[0]}/)")
-    u.add_argument("--method", choices=["sqpnp", "ransac"], default="sqpnp")
+    u.add_argument("--method", choices=["sqpnp", "ransac"], default="sqpnp", help=_METHOD)
     u.add_argument("--host", default="127.0.0.1", help="address to listen on (default: this machine only)")
-    u.add_argument("--port", type=int, default=8765)
+    u.add_argument("--port", type=int, default=8765, help="port to listen on (default 8765)")
     m = sub.add_parser("mix", help="a split mixed from several sources by ratio (e.g. virtual 7 : real 3)")
     m.set_defaults(func=run_mix)
-    m.add_argument("out")
-    m.add_argument("--source", action="append", required=True, metavar="DIR:SPLIT:WEIGHT")
-    m.add_argument("--total", type=int, required=True)
-    m.add_argument("--split", default="train")
-    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("out", help="output dataset")
+    m.add_argument("--source", action="append", required=True, metavar="DIR:SPLIT:WEIGHT",
+                   help="a source split and its weight (repeat: e.g. out/demo:train_pbr:7 real:train_real:3)")
+    m.add_argument("--total", type=int, required=True, help="images in the mixed split")
+    m.add_argument("--split", default="train", help="name of the mixed split (default train)")
+    m.add_argument("--seed", type=int, default=0, help="seed of the draw")
     sp = sub.add_parser("split", help="divide a split's scenes into parts (e.g. train:80 val:20)")
     sp.set_defaults(func=run_split)
-    sp.add_argument("dataset")
-    sp.add_argument("--split", required=True)
-    sp.add_argument("--into", nargs="+", required=True, metavar="NAME:PERCENT")
+    sp.add_argument("dataset", help="BOP dataset")
+    sp.add_argument("--split", required=True, help="the split to divide")
+    sp.add_argument("--into", nargs="+", required=True, metavar="NAME:PERCENT", help="the parts, e.g. train:80 val:20")
     sp.add_argument("--out", help="output dataset (default: the same one)")
-    sp.add_argument("--seed", type=int, default=0)
-    sp.add_argument("--link", action="store_true")
+    sp.add_argument("--seed", type=int, default=0, help="seed of the scene assignment")
+    sp.add_argument("--link", action="store_true", help="hard-link files instead of copying")
 
 
 def run_calibrate(args) -> int:
     """Calibrate from the images, print per-image and total RMS, write the camera files."""
     import numpy as np
 
-    from hwangmod.annotate.calibrate import calibrate, write_calibration
+    from hwangmod.annotate.calibrate import calibrate, quality_warning, write_calibration
 
     res = calibrate(args.images, args.board, args.square, args.charuco)
     for r in res["rejected"]:
@@ -80,6 +85,9 @@ def run_calibrate(args) -> int:
     paths = write_calibration(res, args.out, args.depth_scale)
     print(f"RMS {res['rms_px']:.3f} px over {len(res['images'])} images; fx {K[0, 0]:.2f} fy {K[1, 1]:.2f} "
           f"cx {K[0, 2]:.2f} cy {K[1, 2]:.2f}; dist {np.round(res['dist'], 4).tolist()} -> {', '.join(map(str, paths))}")
+    warning = quality_warning(res)
+    if warning:
+        print(f"hwangmod: warning: {warning}", file=sys.stderr)
     return 0
 
 

@@ -18,22 +18,22 @@ def add_parser(sub) -> None:
     es = p.add_subparsers(dest="eval_cmd", metavar="{poses,ripeness,tracking}", required=True)
     q = es.add_parser("tracking", help="MOTA, MOTP, IDF1, ID switches, fragmentations of hwangmod track output")
     q.add_argument("tracks", help="the --out folder of hwangmod track")
-    q.add_argument("--dataset", required=True)
-    q.add_argument("--split", required=True)
-    q.add_argument("--json", action="store_true")
+    q.add_argument("--dataset", required=True, help="the BOP dataset the tracks were made on")
+    q.add_argument("--split", required=True, help="its split (the sequences)")
+    q.add_argument("--json", action="store_true", help="print the metrics as JSON")
     for name, helptext in (("poses", "ADD, ADD-S, 5cm5deg, 2D, BOP19 AR (VSD, MSSD, MSPD)"),
                            ("ripeness", "ripe/unripe confusion, recall, precision, per-scene rates")):
         q = es.add_parser(name, help=helptext)
         q.add_argument("results", help="BOP19 results CSV")
-        q.add_argument("--dataset", required=True)
-        q.add_argument("--split", required=True)
-        q.add_argument("--json", action="store_true")
+        q.add_argument("--dataset", required=True, help="the BOP dataset with the ground truth")
+        q.add_argument("--split", required=True, help="the split the results are for")
+        q.add_argument("--json", action="store_true", help="print the metrics as JSON")
         if name == "poses":
-            q.add_argument("--plots", metavar="OUT_DIR")
+            q.add_argument("--plots", metavar="OUT_DIR", help="write PNG plots (recall curves, error histograms) there")
             q.add_argument("--no-vsd", action="store_true", help="skip VSD (the slowest error)")
         else:
-            q.add_argument("--iou", type=float, default=0.5)
-            q.add_argument("--min-score", type=float, default=0.0)
+            q.add_argument("--iou", type=float, default=0.5, help="box IoU that makes a detection a match (default 0.5)")
+            q.add_argument("--min-score", type=float, default=0.0, help="ignore estimates scored below this (default 0)")
     p.set_defaults(func=run)
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from hwangmod.bop.layout import MODEL_KINDS
 from hwangmod.errors import HwangmodError, MeshError
 
-_MODELS = MODEL_KINDS[0]
+_MODELS, _EVAL = MODEL_KINDS[0], MODEL_KINDS[1]
 
 
 def add_parser(sub) -> None:
@@ -20,22 +20,26 @@ def add_parser(sub) -> None:
     p = sub.add_parser("mesh", help="prepare scanned meshes; generate citrus, leaves, branches")
     ms = p.add_subparsers(dest="mesh_cmd", metavar="{prepare,citrus,leaf,branch}", required=True)
     pp = ms.add_parser("prepare", help="raw scan (PLY/OBJ/STL) -> clean BOP model + models_info")
-    pp.add_argument("input")
-    pp.add_argument("--obj-id", type=int, default=1)
-    pp.add_argument("--out", default=_MODELS, help=f"{_MODELS} folder (default: ./{_MODELS})")
-    pp.add_argument("--target-faces", type=int, default=5000)
-    pp.add_argument("--units", choices=["auto", "m", "cm", "mm"], default="auto")
-    pp.add_argument("--align", choices=["pca", "none"], default="pca")
+    pp.add_argument("input", help="the scan: PLY, OBJ or STL")
+    pp.add_argument("--obj-id", type=int, default=1, help="BOP object id of the model (default 1 = ripe)")
+    pp.add_argument("--out", default=".", metavar="DIR",
+                    help=f"writes DIR/{_MODELS}/ and DIR/{_EVAL}/ (default: .); a DIR named {_MODELS} is the "
+                         f"models folder itself, with {_EVAL}/ beside it (a BOP dataset's layout)")
+    pp.add_argument("--target-faces", type=int, default=5000, help="face budget of the simplified model")
+    pp.add_argument("--units", choices=["auto", "m", "cm", "mm"], default="auto",
+                    help="the scan's units (auto: whichever makes the fruit 20-250 mm across)")
+    pp.add_argument("--align", choices=["pca", "none"], default="pca",
+                    help="pca: shortest principal axis along +Z; none: keep the scan's axes")
     pp.add_argument("--binary", action="store_true", help="binary PLY (default ASCII)")
     pc = ms.add_parser("citrus", help="procedural citrus fruit")
-    pc.add_argument("output")
+    pc.add_argument("output", help="the .ply to write")
     pc.add_argument("--ripeness", default="ripe", help="ripe | unripe | a number 0 (green) .. 1 (orange)")
-    pc.add_argument("--seed", type=int, default=0)
+    pc.add_argument("--seed", type=int, default=0, help="shape seed")
     pc.add_argument("--scan-artifacts", action="store_true", help="make it look like a raw scan")
     for name, helptext in (("leaf", "procedural citrus leaf"), ("branch", "procedural branch segment")):
         q = ms.add_parser(name, help=helptext)
-        q.add_argument("output")
-        q.add_argument("--seed", type=int, default=0)
+        q.add_argument("output", help="the .ply to write")
+        q.add_argument("--seed", type=int, default=0, help="shape seed")
     p.set_defaults(func=run)
 
 
@@ -48,13 +52,22 @@ def _out(path) -> Path:
     return p
 
 
+def prepare_dirs(out) -> tuple[Path, Path]:
+    """(models folder, eval models folder) for ``--out``: both inside it, or, for a folder named models/,
+    that folder and models_eval/ beside it."""
+    out = Path(out)
+    root = out.parent if out.name == _MODELS else out
+    return root / _MODELS, root / _EVAL
+
+
 def run(args) -> int:
     """Run one ``mesh`` verb; returns the exit code (0)."""
     if args.mesh_cmd == "prepare":
         from hwangmod.mesh.prepare import prepare
 
-        rep = prepare(args.input, obj_id=args.obj_id, out_dir=args.out, target_faces=args.target_faces,
-                      units=args.units, align=args.align, binary=args.binary)
+        models, evals = prepare_dirs(args.out)
+        rep = prepare(args.input, obj_id=args.obj_id, out_dir=models, target_faces=args.target_faces,
+                      units=args.units, align=args.align, binary=args.binary, eval_dir=evals)
         print("\n".join(rep.lines()))
         return 0
     from hwangmod.bop.ply import write_bop_ply
