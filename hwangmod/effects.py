@@ -49,6 +49,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from hwangmod import exact
 from hwangmod.config import Field as F
 from hwangmod.config import non_negative, positive, unit_interval
 from hwangmod.errors import SpecError
@@ -152,7 +153,7 @@ def apply_effects(rgb_linear: np.ndarray, depth_mm: np.ndarray, params: dict, K,
         img = depth_of_field(img, depth_mm, K[0, 0], d["focal_length_mm"], d["f_number"], d["focus_mm"])
     if "shutter" in params and motion is not None:
         img = motion_blur(img, depth_mm, K, motion[0], motion[1], params["shutter"])
-    gain = np.float32(2.0 ** params.get("exposure_ev", 0.0))
+    gain = np.float32(exact.power(2.0, params.get("exposure_ev", 0.0)))
     if "vignetting_corner" in params:
         img = img * (vignetting_map(img.shape[1], img.shape[0], K, params["vignetting_corner"]) * gain)[..., None]
     elif gain != 1:
@@ -186,8 +187,8 @@ def vignetting_map(width: int, height: int, K, corner: float) -> np.ndarray:
     if corner <= 0:
         return np.ones((height, width), np.float32)
     r_max = max(np.hypot(x - cx, y - cy) for x in (0, width - 1) for y in (0, height - 1))
-    theta_c = np.arccos((1.0 - corner) ** 0.25)
-    f_v = r_max / np.tan(theta_c)
+    c = np.sqrt(np.sqrt(1.0 - corner))  # cos(theta_c) at the corner: cos^4 = 1 - corner
+    f_v = r_max * c / np.sqrt((1.0 - c) * (1.0 + c))  # r_max / tan(theta_c)
     x = ((np.arange(width) - cx) / f_v) ** 2
     y = ((np.arange(height) - cy) / f_v) ** 2
     # cos^2(theta) = 1 / (1 + tan^2(theta))
@@ -269,13 +270,13 @@ def frame_motion(views: list, i: int):
     def rel(a, b):  # camera a -> camera b
         Ra, ta = np.asarray(views[a]["R_w2c"], float), np.asarray(views[a]["t_w2c"], float)
         Rb, tb = np.asarray(views[b]["R_w2c"], float), np.asarray(views[b]["t_w2c"], float)
-        R = Rb @ Ra.T
-        return R, tb - R @ ta
+        R = exact.mm(Rb, Ra.T)
+        return R, tb - exact.mm(R, ta)
 
     if i + 1 < len(views):
         return rel(i, i + 1)
     R, t = rel(i, i - 1)
-    return R.T, -R.T @ t
+    return R.T, -exact.mm(R.T, t)
 
 
 def _rot_fraction(R: np.ndarray, s: float) -> np.ndarray:

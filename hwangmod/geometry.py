@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hwangmod import exact
+
 
 def _rotation():
     """scipy's Rotation, imported on first use: importing hwangmod (and ``hwangmod --help``) stays fast."""
@@ -28,8 +30,24 @@ CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0])
 
 
 def rotmat_from_axis_angle(aa) -> np.ndarray:
-    """Axis-angle vector (radians x unit axis) -> 3x3 rotation matrix."""
-    return _rotation().from_rotvec(np.asarray(aa, float)).as_matrix()
+    """Axis-angle vector (radians x unit axis) -> 3x3 rotation matrix (Rodrigues, in :mod:`hwangmod.exact`'s
+    machine-independent arithmetic)."""
+    aa = np.asarray(aa, float)
+    angle = exact.norm(aa)
+    if angle == 0.0:
+        return np.eye(3)
+    k = aa / angle
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + exact.sin(angle) * K + (1.0 - exact.cos(angle)) * exact.mm(K, K)
+
+
+def rotmat_from_unit_quat_xyzw(q) -> np.ndarray:
+    """(..., 4) quaternions (x, y, z, w), normalised here, -> (..., 3, 3) rotation matrices (exact arithmetic)."""
+    q = np.asarray(q, float)
+    x, y, z, w = np.moveaxis(q / exact.norm(q, axis=-1, keepdims=True), -1, 0)
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+                     np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+                     np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
 def axis_angle_from_rotmat(R) -> np.ndarray:
@@ -49,8 +67,9 @@ def rotmat_from_quat(q) -> np.ndarray:
 
 
 def random_rotation(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
-    """Uniform random rotation(s) on SO(3) (Haar measure)."""
-    return _rotation().random(n, random_state=rng).as_matrix()
+    """Uniform random rotation(s) on SO(3) (Haar measure): a normalised Gaussian quaternion, drawn as scipy's
+    ``Rotation.random`` draws it (the same generator calls), converted in machine-independent arithmetic."""
+    return rotmat_from_unit_quat_xyzw(rng.normal(size=4 if n is None else (n, 4)))
 
 
 def rotation_angle_deg(R) -> float:
@@ -69,7 +88,7 @@ def is_rotation(R, tol: float = 1e-5) -> bool:
 
 def rot_about(axis, angle_rad: float) -> np.ndarray:
     axis = np.asarray(axis, float)
-    return rotmat_from_axis_angle(axis / np.linalg.norm(axis) * angle_rad)
+    return rotmat_from_axis_angle(axis / exact.norm(axis) * angle_rad)
 
 
 def look_at(eye, target, up=(0.0, 0.0, 1.0), roll_rad: float = 0.0):
@@ -80,18 +99,23 @@ def look_at(eye, target, up=(0.0, 0.0, 1.0), roll_rad: float = 0.0):
     """
     eye = np.asarray(eye, float)
     z = np.asarray(target, float) - eye
-    z /= np.linalg.norm(z)
+    z /= exact.norm(z)
     up = np.asarray(up, float)
-    x = np.cross(z, up)  # camera x = forward x up  (right-handed, y down)
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
+    x = exact.cross(z, up)  # camera x = forward x up  (right-handed, y down)
+    if exact.norm(x) < 1e-9:
+        x = exact.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+    x /= exact.norm(x)
+    y = exact.cross(z, x)
     R_c2w = np.stack([x, y, z], axis=1)
     if roll_rad:
-        R_c2w = R_c2w @ rot_about([0, 0, 1], roll_rad)
-    R_w2c = R_c2w.T
-    return R_w2c, -R_w2c @ eye
+        R_c2w = exact.mm(R_c2w, rot_about([0, 0, 1], roll_rad))
+    R_w2c = R_c2w.T.copy()
+    return R_w2c, -exact.mm(R_w2c, eye)
+
+
+def camera_centre(view: dict) -> np.ndarray:
+    """The camera centre in world coordinates of a view ``{"R_w2c", "t_w2c"}``: ``-R_w2c^T t_w2c``."""
+    return -exact.mm(np.asarray(view["R_w2c"], float).T, np.asarray(view["t_w2c"], float))
 
 
 def intrinsics(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
@@ -110,13 +134,13 @@ def scale_intrinsics(K, sx: float, sy: float) -> np.ndarray:
 
 def transform(R, t, pts) -> np.ndarray:
     """Apply X' = R X + t to an (N, 3) array."""
-    return np.asarray(pts, float) @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3)
+    return exact.mm(np.asarray(pts, float), np.asarray(R, float).T) + np.asarray(t, float).reshape(1, 3)
 
 
 def model_to_camera(R_w2c, t_w2c, R_m2w, t_m2w):
     """Compose a model->world pose with world->camera extrinsics -> (R_m2c, t_m2c) (same length unit)."""
     R_w2c = np.asarray(R_w2c, float)
-    return R_w2c @ R_m2w, R_w2c @ t_m2w + np.asarray(t_w2c, float)
+    return exact.mm(R_w2c, R_m2w), exact.mm(R_w2c, t_m2w) + np.asarray(t_w2c, float)
 
 
 def project_cam(K, pts_cam):
@@ -144,17 +168,17 @@ def blender_matrix_world(R_w2c, t_w2c) -> np.ndarray:
     """OpenCV extrinsics -> Blender camera ``matrix_world`` (4x4, camera-to-world, same length unit)."""
     R_c2w = np.asarray(R_w2c, float).T
     M = np.eye(4)
-    M[:3, :3] = R_c2w @ CV_FROM_BLENDER_CAM
-    M[:3, 3] = -R_c2w @ np.asarray(t_w2c, float).reshape(3)
+    M[:3, :3] = exact.mm(R_c2w, CV_FROM_BLENDER_CAM)
+    M[:3, 3] = -exact.mm(R_c2w, np.asarray(t_w2c, float).reshape(3))
     return M
 
 
 def opencv_from_blender_matrix_world(M):
     """Blender camera ``matrix_world`` (4x4) -> OpenCV (R_w2c, t_w2c)."""
     M = np.asarray(M, float)
-    R_c2w = M[:3, :3] @ CV_FROM_BLENDER_CAM
+    R_c2w = exact.mm(M[:3, :3], CV_FROM_BLENDER_CAM)
     R_w2c = R_c2w.T
-    return R_w2c, -R_w2c @ M[:3, 3]
+    return R_w2c, -exact.mm(R_w2c, M[:3, 3])
 
 
 def blender_camera_params(K, width: int, height: int, sensor_width_mm: float = 36.0) -> dict:

@@ -88,11 +88,14 @@ def test_relative_sun_irradiance():
 
 
 # ---------------------------------------------------------------- sampling
-# sha256 of the sorted JSON of sample_scene(...) before issue 14 (write_job's job, seed 7), fruit appearance
-# left out (the fruit-variety work changed the peel draws on purpose): the sky defaults keep the rest.
-BEFORE = {("canopy", 0): "25172f5a4c7da68a5b21a0917ab024757526cbb0ee2ac1a87690add7b97e85ea",
-          ("canopy", 1): "3a1a1612c5949cc7d97164b5fbab9989819c16ad1eada4b1c169d5d2b4cd8f78",
-          ("volume", 0): "424a9127c1a3fe5906422bd2e6fce1c27875a1ef76f479665c6325a80521303b"}
+# sha256 of the sorted JSON of sample_scene(...) (write_job's job, seed 7), fruit appearance left out (the
+# fruit-variety work changed the peel draws on purpose): the sky defaults keep the rest. Pinned before issue
+# 14, re-pinned once in issue 25 when the sampler moved to hwangmod.exact's machine-independent arithmetic
+# (every scene kept its structure and draws; values moved by <= 2e-13 relative). test_determinism.py holds
+# these bytes equal across BLAS kernels and CPU feature sets.
+BEFORE = {("canopy", 0): "aa43f8e14056b3c7b5490906c7120c4613e86655607e7b2bdc3cdc031b5ca288",
+          ("canopy", 1): "96ef26449d4e79566fd99a7712996d00bbc6828015142a1faf25cec051c0e804",
+          ("volume", 0): "a903d49add105d2e04a5664591feb6133e65e7ccd03c699383b0c02730e7d205"}
 
 
 @pytest.fixture(scope="module")

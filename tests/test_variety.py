@@ -31,8 +31,10 @@ from hwangmod.track.harvest import HARVEST, NAVIGATION, plan_frame
 
 SIZES = REPO / "meshes" / "sizes" / "models"
 SIZE_MAP = {1: "ripe", 2: "unripe", 3: "ripe", 4: "unripe", 5: "ripe", 6: "unripe"}
-# sample_scene geometry of the three presets at commit 1eefa27 (before fruit variety), see _fingerprint
-BEFORE = {"volume": "f8f520e903977029", "canopy": "f0b5eb4f1013d09e", "single": "ff9f3655fb441799"}
+# sample_scene geometry of the three presets at commit 1eefa27 (before fruit variety), see _fingerprint;
+# re-pinned once in issue 25 for hwangmod.exact's machine-independent arithmetic (same draws and structure,
+# values within 2e-13 relative of the old ones; test_determinism.py holds them across CPUs)
+BEFORE = {"volume": "2b89ebc8767e53e4", "canopy": "14be4334b7a4f277", "single": "7e64071ea0624a05"}
 
 
 def _sizes_job(tmp_path, name="sz", scenes=3, extra='engine = "raster"\n'):

@@ -14,6 +14,7 @@ import colorsys
 import numpy as np
 from scipy.spatial import cKDTree
 
+from hwangmod import exact
 from hwangmod.bop.ply import MeshData, vertex_normals
 from hwangmod.geometry import random_rotation
 
@@ -61,27 +62,27 @@ def citrus(ripeness=1.0, seed: int = 0, subdivisions: int = 5, diameter_mm: floa
     lumps = np.zeros(len(u))
     for _ in range(4):
         k = rng.normal(size=3)
-        lumps += rng.uniform(0.005, 0.02) * np.cos(rng.uniform(1, 3) * (u @ k) + rng.uniform(0, 2 * np.pi))
+        lumps += rng.uniform(0.005, 0.02) * exact.cos(rng.uniform(1, 3) * exact.mm(u, k) + rng.uniform(0, 2 * np.pi))
     # oil-gland dimples: many small depressions at random points on the sphere
     glands = rng.normal(size=(int(6000 * (radius / 35) ** 2), 3))
-    glands /= np.linalg.norm(glands, axis=1, keepdims=True)
+    glands /= exact.norm(glands, axis=1, keepdims=True)
     dist, _ = cKDTree(glands).query(u)
     sigma = 0.9 / radius  # ~0.9 mm dimple radius, in unit-sphere chord units
-    dimple = -0.35 / radius * np.exp(-((dist / sigma) ** 2))
+    dimple = -0.35 / radius * exact.exp(-((dist / sigma) ** 2))
     # stem scar: a shallow depression of ~5 mm radius at +Z
-    polar = np.arccos(np.clip(u[:, 2], -1, 1))
+    polar = exact.arccos(np.clip(u[:, 2], -1, 1))
     scar_r = 5.0 / radius
-    scar = -1.5 / radius * np.exp(-((polar / scar_r) ** 2))
+    scar = -1.5 / radius * exact.exp(-((polar / scar_r) ** 2))
     rad = radius * (1.0 + lumps + dimple + scar)
     v = u * rad[:, None] * np.array([1.0, 1.0, oblate])
     # colour: peel ramp + mottling, darker glands, green-brown calyx at the stem
     mottle = np.zeros(len(u))
     for _ in range(3):
         k = rng.normal(size=3) * rng.uniform(1.5, 4.0)
-        mottle += np.sin(u @ k + rng.uniform(0, 2 * np.pi)) / 3.0
+        mottle += exact.sin(exact.mm(u, k) + rng.uniform(0, 2 * np.pi)) / 3.0
     rgb = peel_rgb(r, len(u), mottle).astype(np.float64)
     rgb *= (1.0 + 2.0 * dimple * radius / 0.35 * 0.15)[:, None]
-    calyx = np.exp(-((polar / (scar_r * 0.8)) ** 2))[:, None]
+    calyx = exact.exp(-((polar / (scar_r * 0.8)) ** 2))[:, None]
     rgb = rgb * (1 - calyx) + np.array([90.0, 95.0, 40.0]) * calyx
     colors = np.clip(rgb, 0, 255).astype(np.uint8)
     v -= (v.min(0) + v.max(0)) / 2  # origin at the bbox centre
@@ -100,10 +101,10 @@ def add_scan_artifacts(mesh: MeshData, seed: int = 0) -> MeshData:
     drop = np.zeros(len(f), bool)
     for _ in range(3):
         p = v[rng.integers(len(v))]
-        drop |= np.linalg.norm(centres - p, axis=1) < rng.uniform(0.03, 0.06) * size
+        drop |= exact.norm(centres - p, axis=1) < rng.uniform(0.03, 0.06) * size
     f = f[~drop]
     # duplicate vertices: give a patch of faces its own copies of their vertices
-    patch = np.flatnonzero(np.linalg.norm(v[f].mean(1) - v[rng.integers(len(v))], axis=1) < 0.15 * size)
+    patch = np.flatnonzero(exact.norm(v[f].mean(1) - v[rng.integers(len(v))], axis=1) < 0.15 * size)
     if patch.size:
         old = f[patch].ravel()
         new = np.arange(len(v), len(v) + old.size)
@@ -122,13 +123,13 @@ def add_scan_artifacts(mesh: MeshData, seed: int = 0) -> MeshData:
             c = np.vstack([c, np.full((len(bv), 3), 128, np.uint8)])
     # arbitrary pose, metres
     R = random_rotation(rng)
-    v = (v @ R.T + rng.uniform(-200, 200, 3)) / 1000.0
+    v = (exact.mm(v, R.T) + rng.uniform(-200, 200, 3)) / 1000.0
     return MeshData(v, f, c, None)
 
 
 def _unit(rng):
     x = rng.normal(size=3)
-    return x / np.linalg.norm(x)
+    return x / exact.norm(x)
 
 
 def citrus_scan(ripeness=1.0, seed: int = 0, subdivisions: int = 7) -> MeshData:
@@ -146,10 +147,10 @@ def leaf(seed: int = 0, length_mm: float | None = None, nu: int = 24, nv: int = 
     s = np.linspace(0, 1, nu)
     t = np.linspace(-1, 1, nv)
     S, T = np.meshgrid(s, t, indexing="ij")
-    half_w = 0.5 * W * np.sin(np.pi * S) ** 0.8 * (1 - 0.25 * S)
+    half_w = 0.5 * W * exact.power(exact.sin(np.pi * S), 0.8) * (1 - 0.25 * S)
     x = pet + S * L
     y = T * half_w
-    z = rng.uniform(0.1, 0.35) * L * S**2 - rng.uniform(0.02, 0.08) * L * (1 - T**2) * np.sin(np.pi * S)
+    z = rng.uniform(0.1, 0.35) * L * S**2 - rng.uniform(0.02, 0.08) * L * (1 - T**2) * exact.sin(np.pi * S)
     top = np.stack([x, y, z + thick / 2], -1).reshape(-1, 3)
     bot = np.stack([x, y, z - thick / 2], -1).reshape(-1, 3)
     idx = np.arange(nu * nv).reshape(nu, nv)
@@ -188,14 +189,14 @@ def branch(seed: int = 0, length_mm: float | None = None, r0: float | None = Non
     s = np.linspace(0, 1, segments + 1)
     centre = np.stack([bend * L * s**2, np.zeros_like(s), L * s], -1)
     tang = np.gradient(centre, axis=0)
-    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
+    tang /= exact.norm(tang, axis=1, keepdims=True)
     side = np.array([0.0, 1.0, 0.0])
-    n1 = np.cross(side, tang)
-    n1 /= np.linalg.norm(n1, axis=1, keepdims=True)
-    n2 = np.cross(tang, n1)
+    n1 = exact.cross(side, tang)
+    n1 /= exact.norm(n1, axis=1, keepdims=True)
+    n2 = exact.cross(tang, n1)
     ang = np.linspace(0, 2 * np.pi, sides, endpoint=False)
     rad = r0 + (r1 - r0) * s
-    ring = centre[:, None] + rad[:, None, None] * (np.cos(ang)[None, :, None] * n1[:, None] + np.sin(ang)[None, :, None] * n2[:, None])
+    ring = centre[:, None] + rad[:, None, None] * (exact.cos(ang)[None, :, None] * n1[:, None] + exact.sin(ang)[None, :, None] * n2[:, None])
     v = ring.reshape(-1, 3)
     idx = np.arange(len(v)).reshape(segments + 1, sides)
     nxt = np.roll(idx, -1, axis=1)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
+from hwangmod import exact
 from hwangmod.bop.dataset import load_models
 from hwangmod.bop.layout import model_name
 from hwangmod.bop.ply import MeshData, read_ply_strict
@@ -42,7 +43,7 @@ class Shape:
         hull = ConvexHull(v)
         centroids = v[m.faces].mean(1)
         probes = np.vstack([v, centroids])
-        return cls(name or Path(path).stem, str(path), m, float(np.linalg.norm(v, axis=1).max()), hull.equations, probes)
+        return cls(name or Path(path).stem, str(path), m, float(exact.norm(v, axis=1).max()), hull.equations, probes)
 
 
 @dataclass
@@ -90,7 +91,7 @@ def _generated_shape(gen_json: str, name: str) -> Shape:
     v = m.vertices
     lo, hi = v.min(0), v.max(0)  # "hull": the bounding box (a superset; a tree's real hull is never needed)
     box = np.vstack([np.c_[-np.eye(3), lo], np.c_[np.eye(3), -hi]])
-    return Shape(name, "", m, float(np.linalg.norm(v, axis=1).max()), box, v)
+    return Shape(name, "", m, float(exact.norm(v, axis=1).max()), box, v)
 
 
 def load_assets(models_dir, occluders_dir, obj_ids, models_eval_dir=None, spec_path=None) -> SceneAssets:
@@ -111,7 +112,7 @@ def load_assets(models_dir, occluders_dir, obj_ids, models_eval_dir=None, spec_p
 
 def inside_hull(eq: np.ndarray, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
     """Which points lie inside the hull grown by ``margin`` (mm)."""
-    return (pts @ eq[:, :3].T + eq[:, 3]).max(axis=1) <= margin
+    return (exact.mm(pts, eq[:, :3].T) + eq[:, 3]).max(axis=1) <= margin
 
 
 def shapes_collide(a: Shape, Ra, ta, sa, b: Shape, Rb, tb, sb, margin: float = 0.0, both: bool = True) -> bool:
@@ -120,13 +121,13 @@ def shapes_collide(a: Shape, Ra, ta, sa, b: Shape, Rb, tb, sb, margin: float = 0
     Probe points (vertices and face centres) of each are tested against the other's convex hull (exact
     for convex shapes such as citrus up to probe spacing; leaves are tested by their probes only).
     """
-    if np.linalg.norm(np.asarray(ta) - tb) > a.radius * sa + b.radius * sb + margin:
+    if exact.norm(np.asarray(ta) - tb) > a.radius * sa + b.radius * sb + margin:
         return False
     pa = (a.probe_pts * sa) @ np.asarray(Ra).T + ta  # world
     if _probes_inside(pa, b, Rb, tb, sb, margin):
         return True
     if both:
-        pb = (b.probe_pts * sb) @ np.asarray(Rb).T + tb
+        pb = exact.mm(b.probe_pts * sb, np.asarray(Rb).T) + tb
         return _probes_inside(pb, a, Ra, ta, sa, margin)
     return False
 
@@ -135,8 +136,8 @@ def _probes_inside(world_pts, b: Shape, Rb, tb, sb, margin) -> bool:
     """Any of ``world_pts`` inside posed shape b's hull; points outside b's bounding sphere are skipped
     first (exact: the hull lies inside the sphere), so touching shapes cost only their overlap."""
     d = world_pts - tb
-    near = np.einsum("ij,ij->i", d, d) <= (b.radius * sb + margin) ** 2
+    near = exact.dot(d, d) <= (b.radius * sb + margin) ** 2
     if not near.any():
         return False
-    local = (d[near] @ np.asarray(Rb)) / sb
+    local = exact.mm(d[near], np.asarray(Rb)) / sb
     return bool(inside_hull(b.hull_eq, local, margin / sb).any())

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod import exact
 from hwangmod.config import Field as F
 from hwangmod.config import non_negative, positive
 from hwangmod.errors import SpecError
@@ -139,9 +140,9 @@ def _hdr_size(head: bytes) -> tuple[int, int]:
 def kelvin_rgb(k: float) -> list[float]:
     """Approximate sRGB colour of a black body at k kelvin (Tanner Helland's fit), 0..1."""
     t = k / 100.0
-    r = 255.0 if t <= 66 else 329.698727446 * (t - 60) ** -0.1332047592
-    g = 99.4708025861 * np.log(t) - 161.1195681661 if t <= 66 else 288.1221695283 * (t - 60) ** -0.0755148492
-    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.5177312231 * np.log(t - 10) - 305.0447927307)
+    r = 255.0 if t <= 66 else 329.698727446 * exact.power(t - 60, -0.1332047592)
+    g = 99.4708025861 * exact.log(t) - 161.1195681661 if t <= 66 else 288.1221695283 * exact.power(t - 60, -0.0755148492)
+    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.5177312231 * exact.log(t - 10) - 305.0447927307)
     return [float(np.clip(c, 0, 255) / 255.0) for c in (r, g, b)]
 
 
@@ -150,21 +151,21 @@ def solar_position(time_h: float, day_of_year: float, latitude_deg: float) -> tu
     time ``time_h`` (so no equation of time or longitude), with NOAA's declination series (Spencer 1971)
     and the hour angle 15 deg/h from solar noon."""
     g = 2 * np.pi / 365.0 * (day_of_year - 1 + (time_h - 12) / 24.0)
-    decl = (0.006918 - 0.399912 * np.cos(g) + 0.070257 * np.sin(g) - 0.006758 * np.cos(2 * g)
-            + 0.000907 * np.sin(2 * g) - 0.002697 * np.cos(3 * g) + 0.00148 * np.sin(3 * g))
-    ha, lat = np.radians(15.0 * (time_h - 12.0)), np.radians(latitude_deg)
-    east = -np.cos(decl) * np.sin(ha)
-    north = np.sin(decl) * np.cos(lat) - np.cos(decl) * np.sin(lat) * np.cos(ha)
-    up = np.sin(decl) * np.sin(lat) + np.cos(decl) * np.cos(lat) * np.cos(ha)
-    return float(np.degrees(np.arcsin(np.clip(up, -1, 1)))), float(np.degrees(np.arctan2(east, north)) % 360.0)
+    decl = (0.006918 - 0.399912 * exact.cos(g) + 0.070257 * exact.sin(g) - 0.006758 * exact.cos(2 * g)
+            + 0.000907 * exact.sin(2 * g) - 0.002697 * exact.cos(3 * g) + 0.00148 * exact.sin(3 * g))
+    ha, lat = exact.radians(15.0 * (time_h - 12.0)), exact.radians(latitude_deg)
+    east = -exact.cos(decl) * exact.sin(ha)
+    north = exact.sin(decl) * exact.cos(lat) - exact.cos(decl) * exact.sin(lat) * exact.cos(ha)
+    up = exact.sin(decl) * exact.sin(lat) + exact.cos(decl) * exact.cos(lat) * exact.cos(ha)
+    return float(exact.degrees(exact.arcsin(np.clip(up, -1, 1)))), float(exact.degrees(exact.arctan2(east, north)) % 360.0)
 
 
 def relative_sun_irradiance(elevation_deg: float) -> float:
     """Direct sun irradiance at ``elevation_deg`` relative to the sun at the zenith: Meinel's clear-sky
     transmittance 0.7**(AM**0.678) with Kasten & Young's air mass."""
     e = max(float(elevation_deg), 0.0)
-    am = 1.0 / (np.sin(np.radians(e)) + 0.50572 * (e + 6.07995) ** -1.6364)
-    return float(0.7 ** (am ** 0.678) / 0.7)
+    am = 1.0 / (exact.sin(exact.radians(e)) + 0.50572 * exact.power(e + 6.07995, -1.6364))
+    return float(exact.power(0.7, exact.power(am, 0.678)) / 0.7)
 
 
 def _sky_weights(L: dict) -> np.ndarray:
@@ -185,7 +186,7 @@ def sample_lights(rng, L: dict, centroid, sky_rng=None) -> dict:
     points = []
     for _ in range(count(rng, L["point_lights"])):
         d = rng.normal(size=3)
-        d /= np.linalg.norm(d)
+        d /= exact.norm(d)
         points.append({"t": centroid + d * rng.uniform(*POINT_LIGHT_DIST_MM), "strength_w": uniform(rng, L["point_strength_w"]),
                        "color": kelvin_rgb(rng.uniform(*POINT_LIGHT_TEMP_K))})
     out = {
@@ -225,7 +226,7 @@ def sample_sky(sky_rng, L: dict, out: dict) -> None:
     if model == "physical":
         sky["aerosol_density"] = uniform(sky_rng, L["aerosol_density"])
         sun["strength"] *= relative_sun_irradiance(sun["elevation_deg"])
-        f = min(sun["elevation_deg"] / LOW_SUN_BELOW_DEG, 1.0) ** 0.5
+        f = float(np.sqrt(min(sun["elevation_deg"] / LOW_SUN_BELOW_DEG, 1.0)))
         sun["temperature_k"] = LOW_SUN_TEMP_K + (sun["temperature_k"] - LOW_SUN_TEMP_K) * f
         sun["color"] = kelvin_rgb(sun["temperature_k"])
     elif model == "overcast":
@@ -246,4 +247,4 @@ def hdri_direction(u: float, v: float) -> np.ndarray:
     coordinates (u, v) in 0..1, u along the width from the left, v from the bottom row: u = 0.5 is world
     +X, u = 0.25 world +Y, v = 1 the zenith (Cycles' ``direction_to_equirectangular``)."""
     az, el = (0.5 - u) * 2 * np.pi, (v - 0.5) * np.pi
-    return np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    return np.array([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)])

@@ -21,6 +21,7 @@ import dataclasses
 
 import numpy as np
 
+from hwangmod import exact
 from hwangmod.config import Field as F
 from hwangmod.errors import HwangmodError
 from hwangmod.geometry import look_at, project_cam, rot_about
@@ -174,8 +175,8 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
 
 def _stem_up(rng, tilt_deg: float) -> np.ndarray:
     yaw = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi))
-    axis = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0])
-    return rot_about(axis, np.radians(rng.uniform(0, tilt_deg))) @ yaw
+    axis = np.array([exact.cos(a := rng.uniform(0, 2 * np.pi)), exact.sin(a), 0.0])
+    return exact.mm(rot_about(axis, exact.radians(rng.uniform(0, tilt_deg))), yaw)
 
 
 def stem_point(shape) -> np.ndarray:
@@ -193,9 +194,9 @@ def coarse(shape, n: int = COARSE_FACETS):
         eq = shape.hull_eq
         if len(eq) > n:
             k = np.arange(n) + 0.5
-            phi, z = np.pi * (1 + 5**0.5) * k, 1 - 2 * k / n  # Fibonacci sphere directions
-            dirs = np.c_[np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z]
-            eq = eq[np.unique(np.argmax(dirs @ eq[:, :3].T, axis=1))]
+            phi, z = np.pi * (1 + np.sqrt(5.0)) * k, 1 - 2 * k / n  # Fibonacci sphere directions
+            dirs = np.c_[np.sqrt(1 - z * z) * exact.cos(phi), np.sqrt(1 - z * z) * exact.sin(phi), z]
+            eq = eq[np.unique(np.argmax(exact.mm(dirs, eq[:, :3].T), axis=1))]
         cache[n] = dataclasses.replace(shape, hull_eq=eq)
     return cache[n]
 
@@ -205,7 +206,7 @@ def _seg_dist(P, a, b):
     ab = b - a
     w = P[:, None] - a[None]
     s = np.clip((w * ab[None]).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12)[None], 0, 1)
-    return np.linalg.norm(w - s[..., None] * ab[None], axis=-1)
+    return exact.norm(w - s[..., None] * ab[None], axis=-1)
 
 
 def tube_probes(a, b, r, step: float = TUBE_STEP_MM, sides: int = 8) -> np.ndarray:
@@ -213,13 +214,13 @@ def tube_probes(a, b, r, step: float = TUBE_STEP_MM, sides: int = 8) -> np.ndarr
     out = []
     for p0, p1, rr in zip(a, b, r):
         d = p1 - p0
-        n = int(np.ceil(np.linalg.norm(d) / step)) + 1
-        u = d / max(np.linalg.norm(d), 1e-9)
-        e1 = np.cross(u, [0, 0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0, 0])
-        e1 /= np.linalg.norm(e1)
-        e2 = np.cross(u, e1)
+        n = int(np.ceil(exact.norm(d) / step)) + 1
+        u = d / max(exact.norm(d), 1e-9)
+        e1 = exact.cross(u, [0, 0, 1.0] if abs(u[2]) < 0.9 else [1.0, 0, 0])
+        e1 /= exact.norm(e1)
+        e2 = exact.cross(u, e1)
         ang = 2 * np.pi * np.arange(sides) / sides
-        ring = np.vstack([np.zeros(3), rr * (np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2)])
+        ring = np.vstack([np.zeros(3), rr * (exact.cos(ang)[:, None] * e1 + exact.sin(ang)[:, None] * e2)])
         st = p0 + np.linspace(0, 1, n)[:, None] * d
         out.append((st[:, None] + ring[None]).reshape(-1, 3))
     return np.vstack(out) if out else np.zeros((0, 3))
@@ -233,11 +234,11 @@ def fruit_hits_wood(shape, R, t, p0, p1, r, margin: float = WOOD_MARGIN_MM) -> b
     if not near.any():
         return False
     a, b, rr = p0[near], p1[near], r[near]
-    P = shape.probe_pts @ np.asarray(R).T + t
+    P = exact.mm(shape.probe_pts, np.asarray(R).T) + t
     if (_seg_dist(P, a, b) < rr[None] + margin).any():
         return True
-    local = (tube_probes(a, b, rr) - t) @ np.asarray(R)
-    local = local[np.einsum("ij,ij->i", local, local) <= (shape.radius + margin) ** 2]
+    local = exact.mm(tube_probes(a, b, rr) - t, np.asarray(R))
+    local = local[exact.dot(local, local) <= (shape.radius + margin) ** 2]
     return bool(inside_hull(shape.hull_eq, local, margin).any())
 
 
@@ -254,7 +255,7 @@ def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]
     for _ in range(count(rng, orc["clusters"])):
         pool = front if (len(front) and rng.random() < FRONT_FRACTION) else np.arange(len(tips))
         first = tips[pick(rng, list(pool))]
-        near = np.argsort(np.linalg.norm(tips - first, axis=1))[:NEAR_TIPS]
+        near = np.argsort(exact.norm(tips - first, axis=1))[:NEAR_TIPS]
         for _ in range(count(rng, orc["fruit_per_cluster"])):
             o = kinds.draw_obj_id(rng)
             shape = coarse(assets.models[o])
@@ -263,7 +264,7 @@ def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]
                 A = tips[pick(rng, list(near))]
                 R = _stem_up(rng, orc["sway_deg"])
                 top = A - R[:, 2] * uniform(rng, orc["peduncle_mm"])
-                t = top - R @ stem
+                t = top - exact.mm(R, stem)
                 if t[2] - shape.radius < GROUND_CLEARANCE_MM:
                     continue
                 if any(shapes_collide(shape, R, t, 1.0, s2, R2, t2, 1.0, fr["clearance_mm"]) for s2, R2, t2 in placed):
@@ -287,15 +288,15 @@ def leaves_touching_fruit(gen: dict, fruits, assets, margin: float = LEAF_FRUIT_
     lv = tree.leaves(gen["seed"], gen["params"], gen["lod"])
     f = tree.leaf_faces()
     probes = np.concatenate([lv.verts, lv.verts[:, f].mean(2)], axis=1)  # (L, P, 3)
-    reach = np.linalg.norm(lv.verts - lv.base[:, None], axis=2).max(1)
+    reach = exact.norm(lv.verts - lv.base[:, None], axis=2).max(1)
     drop = np.zeros(len(lv.verts), bool)
     for fu in fruits:
         shape = coarse(assets.models[fu["obj_id"]])
-        cand = np.flatnonzero(np.linalg.norm(lv.base - fu["t"], axis=1) < shape.radius + reach + margin)
+        cand = np.flatnonzero(exact.norm(lv.base - fu["t"], axis=1) < shape.radius + reach + margin)
         if len(cand) == 0:
             continue
-        local = ((probes[cand] - fu["t"]) @ np.asarray(fu["R"])).reshape(-1, 3)
-        hit = np.einsum("ij,ij->i", local, local) <= (shape.radius + margin) ** 2
+        local = exact.mm(probes[cand] - fu["t"], np.asarray(fu["R"])).reshape(-1, 3)
+        hit = exact.dot(local, local) <= (shape.radius + margin) ** 2
         hit[hit] = inside_hull(shape.hull_eq, local[hit], margin)
         hit = hit.reshape(len(cand), -1).any(1)
         drop[cand[hit]] = True
@@ -356,13 +357,13 @@ def _orchard_view(rng, cam, orc, fruits, sk, height):
     """One candidate view, or None when its eye is inside the crown, under the ground or too high."""
     target = pick(rng, fruits)["t"]
     d = uniform(rng, cam["distance_mm"])
-    el = np.radians(uniform(rng, cam["elevation_deg"]))
-    az = np.radians(-90.0 + rng.uniform(-orc["view_azimuth_deg"], orc["view_azimuth_deg"]))
-    eye = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    el = exact.radians(uniform(rng, cam["elevation_deg"]))
+    az = exact.radians(-90.0 + rng.uniform(-orc["view_azimuth_deg"], orc["view_azimuth_deg"]))
+    eye = target + d * np.array([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)])
     look = target + rng.normal(0, cam["look_at_jitter_mm"] / 2, 3)
-    roll = np.radians(rng.uniform(-cam["roll_deg"], cam["roll_deg"]))
+    roll = exact.radians(rng.uniform(-cam["roll_deg"], cam["roll_deg"]))
     q = (eye - sk.centre) / (sk.radii * CROWN_EYE_SCALE)
-    if q @ q < 1.0 or eye[2] < CAMERA_MIN_HEIGHT_MM or eye[2] > height + 1000.0:
+    if exact.dot(q, q) < 1.0 or eye[2] < CAMERA_MIN_HEIGHT_MM or eye[2] > height + 1000.0:
         return None
     R, t = look_at(eye, look, up=(0, 0, 1), roll_rad=roll)
     return {"R_w2c": R, "t_w2c": t}

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hwangmod import exact
 from hwangmod.bop.layout import model_name
 from hwangmod.errors import HwangmodError
-from hwangmod.geometry import look_at, random_rotation, rot_about, scale_intrinsics, transform
+from hwangmod.geometry import camera_centre, look_at, random_rotation, rot_about, scale_intrinsics, transform
 from hwangmod.raster import rasterize
 from hwangmod.scene.assets import SceneAssets, Shape, shapes_collide
 from hwangmod.scene.draws import count, pick, scene_rng, stream_rng, uniform
@@ -49,8 +50,8 @@ BACKGROUND_IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 def _stem_up(rng, tilt_deg: float) -> np.ndarray:
     """Hanging fruit: stem (+Z of the model) up, tilted up to tilt_deg, random yaw."""
     yaw = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi))
-    axis = np.array([np.cos(a := rng.uniform(0, 2 * np.pi)), np.sin(a), 0.0])
-    return rot_about(axis, np.radians(rng.uniform(0, tilt_deg))) @ yaw
+    axis = np.array([exact.cos(a := rng.uniform(0, 2 * np.pi)), exact.sin(a), 0.0])
+    return exact.mm(rot_about(axis, exact.radians(rng.uniform(0, tilt_deg))), yaw)
 
 
 class _Placed:
@@ -162,9 +163,9 @@ def place_fruit(rng, preset: dict, assets: SceneAssets, placed: _Placed, scene_i
 def _cluster_branch(rng, br: dict, assets: SceneAssets, placed: _Placed, c) -> dict:
     """A roughly horizontal branch passing just above cluster centre ``c`` (placed without a collision test)."""
     b = pick(rng, assets.branches)
-    Rb = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi)) @ rot_about([1, 0, 0], np.radians(rng.uniform(*CLUSTER_BRANCH_TILT_DEG)))
+    Rb = exact.mm(rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi)), rot_about([1, 0, 0], exact.radians(rng.uniform(*CLUSTER_BRANCH_TILT_DEG))))
     sb = uniform(rng, br["scale"])
-    tb = c + [0, 0, CLUSTER_BRANCH_ABOVE_MM] - Rb @ [0, 0, b.mesh.vertices[:, 2].max() * sb / 2]
+    tb = c + [0, 0, CLUSTER_BRANCH_ABOVE_MM] - exact.mm(Rb, [0, 0, b.mesh.vertices[:, 2].max() * sb / 2])
     placed.add(b, Rb, tb, sb)
     return _occluder("branch", b, Rb, tb, sb)
 
@@ -204,15 +205,15 @@ def place_leaves(rng, lv: dict, assets: SceneAssets, placed: _Placed, fruits, vi
             if between:
                 v = pick(rng, views)
                 f = pick(rng, fruits)["t"]
-                eye = -v["R_w2c"].T @ v["t_w2c"]
+                eye = camera_centre(v)
                 a = rng.uniform(*LEAF_ANCHOR_FRACTION)
                 anchor = f + a * (eye - f)
-                if np.linalg.norm(anchor - eye) < LEAF_LENS_CLEARANCE_MM:
+                if exact.norm(anchor - eye) < LEAF_LENS_CLEARANCE_MM:
                     continue
             else:
                 anchor = centroid + rng.uniform(-1, 1, 3) * lv["region_mm"] / 2
             # the leaf's blade centre (not its petiole) sits at the anchor
-            t = anchor - R @ (shape.mesh.vertices.mean(0) * s)
+            t = anchor - exact.mm(R, shape.mesh.vertices.mean(0) * s)
             if not placed.collides(shape, R, t, s, LEAF_MARGIN_MM, both=False, solids_only=True):
                 placed.add(shape, R, t, s)
                 leaves.append(_occluder("leaf", shape, R, t, s))
@@ -232,8 +233,8 @@ def trajectory_views(rng, seq: dict, centroid, n: int) -> list[dict]:
     the direction of travel (driving past a tree).
     """
     az = rng.uniform(0, 2 * np.pi)
-    el = np.radians(seq["elevation_deg"])
-    out_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    el = exact.radians(seq["elevation_deg"])
+    out_dir = np.array([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)])
     views = []
     for i in range(n):
         a = i / max(n - 1, 1)
@@ -241,7 +242,7 @@ def trajectory_views(rng, seq: dict, centroid, n: int) -> list[dict]:
             eye = centroid + out_dir * (seq["start_mm"] + a * (seq["end_mm"] - seq["start_mm"]))
             target = centroid
         else:
-            along = np.array([-np.sin(az), np.cos(az), 0.0])
+            along = np.array([-exact.sin(az), exact.cos(az), 0.0])
             eye = centroid + out_dir * seq["start_mm"] + along * (a - 0.5) * seq["length_mm"]
             target = eye - out_dir
         R, t = look_at(eye, target, up=(0, 0, 1))
@@ -254,10 +255,10 @@ def _sample_view(rng, preset, fruits, centroid) -> dict:
     target = pick(rng, fruits)["t"] if rng.random() < VIEW_AT_FRUIT_P else centroid
     target = target + rng.normal(0, cam["look_at_jitter_mm"] / 2, 3)
     d = uniform(rng, cam["distance_mm"])
-    el = np.radians(uniform(rng, cam["elevation_deg"]))
+    el = exact.radians(uniform(rng, cam["elevation_deg"]))
     az = rng.uniform(0, 2 * np.pi)
-    eye = target + d * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    R, t = look_at(eye, target, up=(0, 0, 1), roll_rad=np.radians(rng.uniform(-cam["roll_deg"], cam["roll_deg"])))
+    eye = target + d * np.array([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)])
+    R, t = look_at(eye, target, up=(0, 0, 1), roll_rad=exact.radians(rng.uniform(-cam["roll_deg"], cam["roll_deg"])))
     return {"R_w2c": R, "t_w2c": t}
 
 
@@ -293,15 +294,15 @@ def _visible_fruit_px(view, fruits, occluders, assets, K, w, h) -> int:
 
 def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = LENS_CLEARANCE_MM) -> bool:
     """No object surface closer than min_mm to the camera centre (and nothing behind the lens plane)."""
-    eye = -view["R_w2c"].T @ view["t_w2c"]
+    eye = camera_centre(view)
     for f in fruits:
-        if np.linalg.norm(f["t"] - eye) < assets.models[f["obj_id"]].radius + min_mm:
+        if exact.norm(f["t"] - eye) < assets.models[f["obj_id"]].radius + min_mm:
             return False
     for o in occluders:
         m = assets.occluder_shape(o)
-        if np.linalg.norm(o["t"] - eye) < m.radius * o["scale"] + LENS_SPHERE_SLACK_MM:
+        if exact.norm(o["t"] - eye) < m.radius * o["scale"] + LENS_SPHERE_SLACK_MM:
             pts = transform(o["R"], o["t"], m.mesh.vertices * o["scale"])
-            if np.linalg.norm(pts - eye, axis=1).min() < min_mm:
+            if exact.norm(pts - eye, axis=1).min() < min_mm:
                 return False
     return True
 
@@ -311,7 +312,7 @@ def _clear_of_lens(view, fruits, occluders, assets, min_mm: float = LENS_CLEARAN
 
 def sample_background(rng, bg: dict, centroid, views) -> dict:
     """The dome: kind, radius beyond every camera, palette modulation, texture scale, optional image."""
-    max_eye = max(np.linalg.norm(-v["R_w2c"].T @ v["t_w2c"] - centroid) for v in views)
+    max_eye = max(exact.norm(camera_centre(v) - centroid) for v in views)
     kind = str(rng.choice(bg["kinds"])) if bg["kinds"] else "sky"
     images = []
     if bg["image_dir"]:

@@ -27,6 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from hwangmod import exact
 from hwangmod.bop.ply import MeshData
 
 TREE_VERSION = 1
@@ -72,20 +73,20 @@ class Skeleton:
 
 
 def _unit(v):
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / exact.norm(v, axis=-1, keepdims=True)
 
 
 def _perp(d, rng):
     """A random unit vector perpendicular to unit vector d."""
     a = rng.normal(size=3)
-    a -= a @ d * d
-    return a / np.linalg.norm(a)
+    a -= exact.dot(a, d) * d
+    return a / exact.norm(a)
 
 
 def _to_surface(p, d, c, radii) -> float:
     """Distance from p along unit d to the crown ellipsoid (0 when p is outside and d points away)."""
     q, e = (p - c) / radii, d / radii
-    a, b, cc = e @ e, q @ e, q @ q - 1.0
+    a, b, cc = exact.dot(e, e), exact.dot(q, e), exact.dot(q, q) - 1.0
     disc = b * b - a * cc
     return max(0.0, (-b + np.sqrt(disc)) / a) if disc > 0 else 0.0
 
@@ -131,8 +132,8 @@ def _skeleton(seed: int, params_json: str) -> Skeleton:
     az0 = rng.uniform(0, 2 * np.pi)
     for i in range(n_sc):
         az = az0 + 2 * np.pi * i / n_sc + rng.uniform(-0.3, 0.3)
-        el = np.radians(rng.uniform(35, 65))
-        d = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        el = exact.radians(rng.uniform(35, 65))
+        d = np.array([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)])
         reach = _to_surface(top, d, c, radii)
         length = max(150.0, reach * rng.uniform(*LEVEL_REACH[0]))
         r0 = min(r_top * CHILD_RADIUS_RATIO * 1.3, r_top)
@@ -155,8 +156,8 @@ def _grow(chain_ids, level, segs, chain, rng, c, radii, twig_seeds=None):
             if level == 3:
                 twig_seeds.append((si, p1, d_parent, min(rb * CHILD_RADIUS_RATIO, TWIG_RADIUS_MM[1])))
                 continue
-            ang = np.radians(rng.uniform(*BRANCH_ANGLE_DEG))
-            d = _unit(np.cos(ang) * d_parent + np.sin(ang) * _perp(d_parent, rng))
+            ang = exact.radians(rng.uniform(*BRANCH_ANGLE_DEG))
+            d = _unit(exact.cos(ang) * d_parent + exact.sin(ang) * _perp(d_parent, rng))
             r0 = rb * CHILD_RADIUS_RATIO
             reach = _to_surface(p1, d, c, radii)
             length = max(80.0, reach * rng.uniform(*LEVEL_REACH[level]))
@@ -171,10 +172,10 @@ def _twigs(rng, seeds, c, radii, first_index):
     dpar = np.array([s[2] for s in seeds])
     r0 = np.array([s[3] for s in seeds])
     m, nseg = len(seeds), LEVEL_SEGMENTS[3]
-    ang = np.radians(rng.uniform(*BRANCH_ANGLE_DEG, m))
+    ang = exact.radians(rng.uniform(*BRANCH_ANGLE_DEG, m))
     a = rng.normal(size=(m, 3))
     a = _unit(a - (a * dpar).sum(1, keepdims=True) * dpar)
-    d = _unit(np.cos(ang)[:, None] * dpar + np.sin(ang)[:, None] * a)
+    d = _unit(exact.cos(ang)[:, None] * dpar + exact.sin(ang)[:, None] * a)
     step = rng.uniform(*TWIG_LENGTH_MM, m) / nseg
     r1 = np.minimum(r0, TWIG_RADIUS_MM[0])
     out, pts, prev = [], start, par
@@ -222,7 +223,7 @@ def _leaf_local(rng, n: int, p: dict) -> np.ndarray:
     fold = rng.uniform(0.05, 0.3, n)  # V-fold: edge height per unit half-width
     curl = rng.uniform(-0.12, 0.2, n)  # tip drop / rise as a fraction of the blade length
     s = np.arange(LEAF_STATIONS) / LEAF_STATIONS  # blade stations, tip at s = 1
-    prof = np.sin(np.pi * s**0.8) ** 0.85  # elliptic-lanceolate: widest at ~40 %, acute tip
+    prof = exact.power(exact.sin(np.pi * exact.power(s, 0.8)), 0.85)  # elliptic-lanceolate: widest at ~40 %, acute tip
     half = np.maximum(W[:, None] / 2 * prof[None], PETIOLE_HALF_WIDTH_MM[1])  # (n, S)
     x = Lp[:, None] + s[None] * Lb[:, None]
     zc = -curl[:, None] * (s[None] ** 2) * Lb[:, None]
@@ -250,7 +251,7 @@ def _leaves(seed: int, params_json: str, lod: float) -> Leaves:
     tw = sk.twigs
     nodes = rng.poisson(p["leaf_nodes_per_twig_segment"] * lod, len(tw))
     node_seg = np.repeat(tw, nodes)
-    node_s = 1.0 - rng.uniform(0, 0.9, len(node_seg)) ** 1.5  # nodes crowd towards the twig's end
+    node_s = 1.0 - exact.power(rng.uniform(0, 0.9, len(node_seg)), 1.5)  # nodes crowd towards the twig's end
     per_node = rng.integers(1, 4, len(node_seg))
     seg = np.repeat(node_seg, per_node)
     s = np.repeat(node_s, per_node)
@@ -259,20 +260,20 @@ def _leaves(seed: int, params_json: str, lod: float) -> Leaves:
     j = np.arange(m) - np.repeat(np.cumsum(per_node) - per_node, per_node)  # leaf number within its node
     phi = phi0 + j * 2 * np.pi / np.repeat(per_node, per_node) + rng.normal(0, 0.3, m)
     u = _unit(sk.p1[seg] - sk.p0[seg])
-    e1 = _unit(np.cross(u, np.where(np.abs(u[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]])))
-    e2 = np.cross(u, e1)
-    nrm = np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2
+    e1 = _unit(exact.cross(u, np.where(np.abs(u[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]])))
+    e2 = exact.cross(u, e1)
+    nrm = exact.cos(phi)[:, None] * e1 + exact.sin(phi)[:, None] * e2
     axis_pt = sk.p0[seg] + s[:, None] * (sk.p1[seg] - sk.p0[seg])
     r = sk.r0[seg] + s * (sk.r1[seg] - sk.r0[seg])
     base = axis_pt + r[:, None] * nrm
-    ang = np.radians(rng.uniform(*LEAF_ANGLE_DEG, m))
-    x = _unit(np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * nrm + [0, 0, -1] * rng.uniform(0, 0.5, (m, 1)))
+    ang = exact.radians(rng.uniform(*LEAF_ANGLE_DEG, m))
+    x = _unit(exact.cos(ang)[:, None] * u + exact.sin(ang)[:, None] * nrm + [0, 0, -1] * rng.uniform(0, 0.5, (m, 1)))
     up = _unit(np.array([0, 0, 1.0]) + 0.7 * rng.normal(size=(m, 3)))
     z = up - (up * x).sum(1, keepdims=True) * x
-    bad = np.linalg.norm(z, axis=1) < 1e-3
+    bad = exact.norm(z, axis=1) < 1e-3
     z[bad] = nrm[bad] - (nrm[bad] * x[bad]).sum(1, keepdims=True) * x[bad]
     z = _unit(z)
-    y = np.cross(z, x)
+    y = exact.cross(z, x)
     local = _leaf_local(rng, m, p)
     verts = base[:, None] + local[..., :1] * x[:, None] + local[..., 1:2] * y[:, None] + local[..., 2:] * z[:, None]
     young = rng.random(m) < 0.1
@@ -290,10 +291,10 @@ def _tubes(p0, p1, r0, r1, colors, sides):
     if n == 0:
         return np.zeros((0, 3)), np.zeros((0, 3), np.int64), np.zeros((0, 3), np.uint8)
     d = _unit(p1 - p0)
-    e1 = _unit(np.cross(d, np.where(np.abs(d[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]])))
-    e2 = np.cross(d, e1)
+    e1 = _unit(exact.cross(d, np.where(np.abs(d[:, 2:3]) < 0.9, [[0, 0, 1.0]], [[1.0, 0, 0]])))
+    e2 = exact.cross(d, e1)
     a = 2 * np.pi * np.arange(sides) / sides
-    ring = np.cos(a)[None, :, None] * e1[:, None] + np.sin(a)[None, :, None] * e2[:, None]  # (n, sides, 3)
+    ring = exact.cos(a)[None, :, None] * e1[:, None] + exact.sin(a)[None, :, None] * e2[:, None]  # (n, sides, 3)
     v = np.concatenate([p0[:, None] + r0[:, None, None] * ring, p1[:, None] + r1[:, None, None] * ring], 1)
     k = np.arange(sides)
     k1 = (k + 1) % sides
