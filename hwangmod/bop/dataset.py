@@ -44,11 +44,20 @@ class SceneData:
     def im_ids(self) -> list[int]:
         return sorted(self.gt)
 
+    def rotation_fixes(self) -> tuple[int, float]:
+        """(how many cam_R_m2c were replaced by their nearest rotation on loading, the largest deviation
+        among them); (0, 0.0) unless loaded with ``rotations="nearest"`` (:mod:`hwangmod.bop.rotations`)."""
+        devs = [g["rotation_deviation"] for lst in self.gt.values() for g in lst if "rotation_deviation" in g]
+        return len(devs), max(devs, default=0.0)
 
-def load_scene(sl: SceneLayout, gt_info: bool = True, check_rotation: bool = True) -> SceneData:
-    """scene_camera.json + scene_gt.json (+ scene_gt_info.json when ``gt_info``) of one scene."""
+
+def load_scene(sl: SceneLayout, gt_info: bool = True, check_rotation: bool = True,
+               rotations: str | None = None) -> SceneData:
+    """scene_camera.json + scene_gt.json (+ scene_gt_info.json when ``gt_info``) of one scene;
+    ``rotations``: the cam_R_m2c rule of :func:`hwangmod.bop.jsonio.load_scene_gt` (``"nearest"``:
+    near-rotations of other tools' files projected onto SO(3))."""
     camera = jsonio.load_scene_camera(sl.scene_camera)  # this order: the first bad file is the one reported
-    gt = jsonio.load_scene_gt(sl.scene_gt, check_rotation=check_rotation)
+    gt = jsonio.load_scene_gt(sl.scene_gt, check_rotation=check_rotation, rotations=rotations)
     info = jsonio.load_scene_gt_info(sl.scene_gt_info) if gt_info else None
     return SceneData(sl, camera, gt, info)
 
@@ -111,11 +120,41 @@ def load_classes(folder, obj_ids=None) -> ClassMap:
 
 
 def dataset_classes(root) -> ClassMap:
-    """The class map of a dataset: its root classes.json checked against models/models_info.json (when
-    the dataset has one), else the default."""
+    """The class map of a dataset (:func:`classes_for` with its models/models_info.json obj_ids, when the
+    dataset has one, and its generator, :mod:`hwangmod.bop.provenance`)."""
+    from hwangmod.bop.provenance import dataset_by_hwangmod
+
     dl = DatasetLayout(root)
     obj_ids = model_obj_ids(dl) if dl.models_info().exists() else None
-    return load_classes(dl.root, obj_ids)
+    return classes_for(dl.root, obj_ids, dataset_by_hwangmod(dl.root))
+
+
+def classes_for(root, obj_ids, by_hwangmod: bool) -> ClassMap:
+    """The class map of a dataset. hwangmod's datasets: :func:`load_classes` (classes.json, else the
+    citrus default; an obj_id without a class is an error). Other tools' datasets are citrus only where
+    classes.json says so: every obj_id that it does not map (all of them without the file) is a class of
+    its own, named ``obj_XXXXXX`` (:meth:`ClassMap.name`); a classes.json naming a missing model or an
+    unknown class still raises FormatError."""
+    if by_hwangmod:
+        return load_classes(root, obj_ids)
+    p = Path(root) / CLASSES_JSON
+    cm = load_classes(root, None) if p.exists() else ClassMap({})
+    if obj_ids is not None and p.exists():
+        missing = [o for o in cm if o not in {int(x) for x in obj_ids}]
+        if missing:
+            raise FormatError(f"obj_id {missing[0]} ({cm[missing[0]]}) names a model that does not exist "
+                              f"({model_name(missing[0])} is not among the models)", p)
+    own = {int(o): cm.name(o) for o in (obj_ids if obj_ids is not None else cm)}
+    return ClassMap(own)
+
+
+def unmapped_obj_ids(root, obj_ids) -> list[int]:
+    """The obj_ids that the dataset's classes.json leaves without a class ([] without the file)."""
+    p = Path(root) / CLASSES_JSON
+    if not p.exists():
+        return []
+    cm = load_classes(root, None)
+    return sorted(int(o) for o in obj_ids if int(o) not in cm)
 
 
 def read_min_visib_fract(dl: DatasetLayout, split: str) -> float | None:

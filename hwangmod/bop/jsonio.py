@@ -206,17 +206,38 @@ def _per_instance(path, parse) -> dict[int, list[dict]]:
     return out
 
 
-def load_scene_gt(path, check_rotation: bool = True) -> dict[int, list[dict]]:
-    """{im_id: [{obj_id, cam_R_m2c 3x3, cam_t_m2c (3,) mm}, ...]}; a non-rotation R raises FormatError."""
+ROTATION_RULES = ("strict", "nearest", "any")
+
+
+def load_scene_gt(path, check_rotation: bool = True, rotations: str | None = None) -> dict[int, list[dict]]:
+    """{im_id: [{obj_id, cam_R_m2c 3x3, cam_t_m2c (3,) mm}, ...]}. ``rotations`` (default ``"strict"``,
+    ``"any"`` when ``check_rotation`` is False): ``strict`` raises FormatError for a cam_R_m2c that is not
+    a rotation to 1e-4; ``nearest`` replaces a near-rotation (:mod:`hwangmod.bop.rotations`) by the
+    nearest rotation and records its deviation in the entry's ``"rotation_deviation"``, and raises beyond
+    ``NEAR_TOL``; ``any`` keeps every matrix as it is."""
+    from hwangmod.bop import rotations as rot
+
+    rule = rotations or ("strict" if check_rotation else "any")
+    if rule not in ROTATION_RULES:
+        raise ValueError(f"rotations must be one of {ROTATION_RULES}, got {rule!r}")
 
     def parse(e, w):
         R = _floats(_field(e, "cam_R_m2c", path, w), 9, path, f"{w}.cam_R_m2c").reshape(3, 3)
-        if check_rotation and not is_rotation(R, tol=1e-4):
+        dev = None
+        if rule == "strict" and not is_rotation(R, tol=rot.STRICT_TOL):
             raise FormatError("cam_R_m2c is not a rotation (orthonormal, det +1)", path, w)
+        if rule == "nearest":
+            fixed = rot.orthonormalise(R)
+            if fixed is None:
+                raise FormatError(f"cam_R_m2c is not a rotation (deviation {rot.deviation(R):.3g} > "
+                                  f"{rot.NEAR_TOL:g}, or det <= 0)", path, w)
+            R, dev = fixed[0], (fixed[1] if fixed[1] > rot.EXACT_TOL else None)
         t = _floats(_field(e, "cam_t_m2c", path, w), 3, path, f"{w}.cam_t_m2c")
         obj_id = _number(_field(e, "obj_id", path, w), path, f"{w}.obj_id", integer=True)
         rec = dict(e)
         rec.update(obj_id=int(obj_id), cam_R_m2c=R, cam_t_m2c=t)
+        if dev is not None:
+            rec["rotation_deviation"] = dev
         return rec
 
     return _per_instance(path, parse)

@@ -31,6 +31,12 @@ depth-test visibility, raster and Cycles engines, depth_scale 1 and 0.1 mm):
   scene depth equals the model's own depth within ``tol`` (the camera sees this object there), may number
   at most ``max(MISSED_MIN_PX, MISSED_FRACT * visible pixels)``; leaves lying on a fruit give a few such
   pixels on clean data.
+* **pixels visible for two instances**: none in hwangmod's datasets (visibility from the instance
+  pass). Other tools' masks come from the toolkit's depth test, which marks a pixel visible for every
+  model within its delta of the scene, so two touching objects may share edge pixels: allowed where both
+  re-rasters cover the pixel (within 1 px) at depths within :data:`DEPTH_TEST_DELTA_MM` (+ ``tol``) of
+  each other, up to ``max(SHARED_MIN_PX, SHARED_MAX_FRACT x the smaller mask)`` pixels (one note per
+  split); a larger or unexplained overlap is an error everywhere.
 """
 
 from __future__ import annotations
@@ -53,6 +59,8 @@ MIN_AGREE = 0.95  # share of visible pixels whose depth must agree with the mode
 DEPTH_MIN_PX = 20  # fewer comparable visible pixels: the depth rule says nothing
 MISSED_MIN_PX = 10  # too-small visible mask: seen-but-not-visible pixels always allowed
 MISSED_FRACT = 0.02  # ... and this share of the visible pixels
+SHARED_MIN_PX = 10  # other tools' datasets: pixels two mask_visib may share (the toolkit's depth test) ...
+SHARED_MAX_FRACT = 0.25  # ... or this share of the smaller of the two masks, whichever is more
 _K3 = np.ones((3, 3), np.uint8)
 
 
@@ -200,11 +208,14 @@ def report_depth(ic: ImageContext, stats: list[tuple[Instance, DepthStats]], tol
                                        "(occluded pixels marked visible?)")
 
 
-def visible_owner(ic: ImageContext, insts: list[Instance]) -> np.ndarray:
+def visible_owner(ic: ImageContext, insts: list[Instance], rasters: dict | None = None) -> np.ndarray:
     """(H, W) int16: gt_id + 1 of the instance whose mask_visib claims each pixel (0: none); reports every
-    mask_visib that claims a pixel an earlier instance already claims."""
+    mask_visib that claims a pixel an earlier instance already claims. hwangmod's datasets allow none;
+    other tools' allow the pixels the toolkit's depth test cannot separate (:func:`shared_by_depth_test`,
+    tallied as ``shared_visib``), given the instances' re-rasters ``rasters`` {gt_id: ModelRaster}."""
     W, H = ic.size
     owner = np.zeros((H, W), np.int16)
+    by_gt = {i.gt_id: i for i in insts}
     for inst in insts:
         if inst.box_visib is None:
             continue
@@ -212,11 +223,55 @@ def visible_owner(ic: ImageContext, insts: list[Instance]) -> np.ndarray:
         o, v = owner[y1:y2 + 1, x1:x2 + 1], inst.visib[y1:y2 + 1, x1:x2 + 1]
         clash = v & (o > 0)
         if clash.any():
-            names = ", ".join(insts[g - 1].visib_path.name for g in np.unique(o[clash]))
-            ic.sink.error(inst.visib_path, f"{int(np.count_nonzero(clash))} visible pixels are also visible in "
-                                           f"{names} (a pixel is visible for one instance at most)")
+            bad = []
+            for g in np.unique(o[clash]):
+                other, sel = by_gt[int(g) - 1], clash & (o == g)
+                n = int(np.count_nonzero(sel))
+                if not ic.scene.run.exact and shared_by_depth_test(ic, inst, other, sel, (x1, y1), rasters or {}):
+                    ic.sink.tally("shared_visib", n, n, f"{ic.sink.rel(inst.visib_path)} and {other.visib_path.name}")
+                    ic.sink.tally("shared_visib_pairs")
+                else:
+                    bad.append((other, n))
+            if bad:
+                names = ", ".join(other.visib_path.name for other, _ in bad)
+                ic.sink.error(inst.visib_path, f"{sum(n for _, n in bad)} visible pixels are also visible in "
+                                               f"{names} (a pixel is visible for one instance at most"
+                                               + ("" if ic.scene.run.exact else
+                                                  f"; beyond the toolkit's depth-test delta {DEPTH_TEST_DELTA_MM:g} mm "
+                                                  f"or over {100 * SHARED_MAX_FRACT:g}% of a mask")
+                                               + ")")
         o[v & (o == 0)] = inst.gt_id + 1
     return owner
+
+
+def _depth_at(mr: ModelRaster | None, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """The re-raster's depth (mm) at image pixels (xs, ys), each the largest within 1 px (the toolkit's
+    half-pixel shift moves silhouette edges by up to a pixel); 0 where it has none."""
+    out = np.zeros(xs.shape, np.float64)
+    if mr is None or mr.box is None:
+        return out
+    x0, y0, x1, y1 = mr.box
+    inside = (xs >= x0) & (xs <= x1) & (ys >= y0) & (ys <= y1)
+    grown = cv2.dilate(mr.depth.astype(np.float32), _K3)
+    out[inside] = grown[ys[inside] - y0, xs[inside] - x0]
+    return out
+
+
+def shared_by_depth_test(ic: ImageContext, a: Instance, b: Instance, sel: np.ndarray, at: tuple[int, int],
+                         rasters: dict) -> bool:
+    """Whether the pixels ``sel`` (a crop of the image at ``at`` = (x, y)) that ``a`` and ``b`` both mark
+    visible are what the toolkit's depth test gives: both models cover each of them (within 1 px) at
+    depths within :data:`DEPTH_TEST_DELTA_MM` (+ the depth tolerance) of each other, and they are at most
+    ``max(SHARED_MIN_PX, SHARED_MAX_FRACT x the smaller mask_visib)`` pixels."""
+    ys, xs = np.nonzero(sel)
+    xs, ys = xs + at[0], ys + at[1]
+    n = xs.size
+    smaller = min(int(np.count_nonzero(a.visib)), int(np.count_nonzero(b.visib)))
+    if n > max(SHARED_MIN_PX, SHARED_MAX_FRACT * smaller):
+        return False
+    da, db = _depth_at(rasters.get(a.gt_id), xs, ys), _depth_at(rasters.get(b.gt_id), xs, ys)
+    delta = DEPTH_TEST_DELTA_MM + depth_tolerance(ic)
+    return bool(np.all((da > 0) & (db > 0) & (np.abs(da - db) <= delta)))
 
 
 def check_missed(ic: ImageContext, inst: Instance, mr: ModelRaster, owner: np.ndarray, tol: float) -> None:

@@ -64,7 +64,10 @@ def load_coco(sc: SceneContext) -> dict | None:
     """The scene's COCO file with its three lists, or None (a warning when absent, an error when bad)."""
     p = sc.sl.scene_gt_coco
     if not p.exists():
-        sc.sink.warning(p, f"{p.name} is missing (optional; make it with calc_gt_coco)")
+        if sc.run.exact:
+            sc.sink.warning(p, f"{p.name} is missing (optional; make it with calc_gt_coco)")
+        else:
+            sc.sink.tally("absent_coco")
         return None
     try:
         coco = jsonio.load_json(p)

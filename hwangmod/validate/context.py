@@ -1,7 +1,8 @@
 """What the checkers share, as one object per level instead of long argument lists.
 
 * :class:`RunContext` — per split, sent once to every worker: camera.json, the obj_ids and model points,
-  the options (``sample``, ``depth_tol`` in mm) and the split's ``min_visib_fract``;
+  the options (``sample``, ``depth_tol`` in mm), the split's ``min_visib_fract`` and ``exact`` (hwangmod
+  wrote the dataset, :mod:`hwangmod.bop.provenance`: its exact rules apply, else the toolkit's);
 * :class:`SceneContext` — one scene: its layout, its JSON (:class:`hwangmod.bop.dataset.SceneData`), the
   image ids whose JSON agrees, and the finding sink;
 * :class:`ImageContext` — one image: ``K`` (px), size ``(W, H)``, the raw depth PNG and depth in mm;
@@ -46,6 +47,7 @@ class RunContext:
     sample: int | None  # images checked per scene (None: all)
     depth_tol: float  # mm, per-pixel |depth - model depth| at visible pixels (plus depth_scale / 2)
     min_visib_fract: float  # the split's valid-poses threshold
+    exact: bool = True  # hwangmod's dataset: its exact rules (else the BOP toolkit's tolerant ones)
 
 
 @dataclass
@@ -55,6 +57,15 @@ class SceneContext:
     data: SceneData
     sink: Sink
     im_ids: list[int] = field(default_factory=list)  # images whose three JSON files agree
+    absent: frozenset = frozenset()  # optional image folders (depth, mask, mask_visib) this scene lacks
+
+    @property
+    def has_depth(self) -> bool:
+        return "depth" not in self.absent
+
+    @property
+    def has_masks(self) -> bool:
+        return not ({"mask", "mask_visib"} & self.absent)
 
     @property
     def cams(self) -> dict[int, dict]:
@@ -75,8 +86,8 @@ class ImageContext:
     im_id: int
     K: np.ndarray  # 3x3 px
     size: tuple[int, int]  # (W, H) px
-    depth_raw: np.ndarray  # (H, W) uint16 as stored (0 = invalid)
-    depth_mm: np.ndarray  # (H, W) float32, depth_raw * depth_scale
+    depth_raw: np.ndarray | None  # (H, W) uint16 as stored (0 = invalid); None: the scene has no depth/
+    depth_mm: np.ndarray | None  # (H, W) float32, depth_raw * depth_scale
     depth_path: Path
 
     @property
@@ -109,3 +120,4 @@ class SceneResult:
     instances_checked: int
     visib: dict  # {im_id: [(obj_id, visib_fract)]} for split-level checks
     ok: bool
+    tallies: dict = field(default_factory=dict)  # Sink.tally counters, summed per split by the runner

@@ -144,23 +144,27 @@ def check_rgb_tail(sc: SceneContext, im_id: int) -> None:
     p = sc.sl.find_rgb(im_id)
     problem = tail_problem(p)
     if problem:
-        sc.sink.error(p, problem)
+        sc.sink.file_error(p, problem)
 
 
 def check_decode(sc: SceneContext, im_id: int) -> None:
-    """Full integrity check of every image file of one image: rgb, depth, mask and mask_visib per gt."""
+    """Full integrity check of every image file of one image: rgb, depth, mask and mask_visib per gt
+    (of the folders the scene has)."""
     sl = sc.sl
-    paths = [sl.find_rgb(im_id), sl.depth(im_id)]
-    for gt_id in range(len(sc.gt[im_id])):
-        paths += [sl.mask(im_id, gt_id), sl.mask_visib(im_id, gt_id)]
+    paths = [sl.find_rgb(im_id)] + ([sl.depth(im_id)] if sc.has_depth else [])
+    if sc.has_masks:
+        for gt_id in range(len(sc.gt[im_id])):
+            paths += [sl.mask(im_id, gt_id), sl.mask_visib(im_id, gt_id)]
     for p in paths:
         problem = image_problem(p)
         if problem:
-            sc.sink.error(p, f"{problem} (full decode)")
+            sc.sink.file_error(p, f"{problem} (full decode)")
 
 
 def check_files(sc: SceneContext) -> set[int]:
     """Existence of every implied file and no stray look-alikes; returns image ids whose files are complete.
+    In another tool's dataset a wholly absent depth/ or mask/ + mask_visib/ folder is optional: it is
+    recorded in ``sc.absent`` (the checks that need it are skipped, with a note) instead of reported.
 
     A look-alike (a name the toolkit's path templates could produce) that scene_gt does not reference is
     an error; any other non-hidden file in an image folder, or an unknown entry in the scene folder, is
@@ -174,7 +178,9 @@ def check_files(sc: SceneContext) -> set[int]:
         d = sl.image_dir(kind)
         listing[kind] = set(os.listdir(d)) if d.is_dir() else None
     complete = set(sc.im_ids)
-    if listing[DEPTH] is None:
+    if not sc.run.exact:  # other tools' datasets: depth and masks are optional (whole folders only)
+        sc.absent = frozenset(k for k in (DEPTH, MASK, MASK_VISIB) if listing[k] is None)
+    if listing[DEPTH] is None and DEPTH not in sc.absent:
         sink.error(sl.image_dir(DEPTH), f"{DEPTH}/ folder is missing")
     expected = {kind: set() for kind in CHECKED}
     for im_id in sc.im_ids:
@@ -190,7 +196,7 @@ def check_files(sc: SceneContext) -> set[int]:
             complete.discard(im_id)
         for gt_id in range(len(sc.gt[im_id])):
             mn = layout.mask_name(im_id, gt_id)
-            for kind in (MASK, MASK_VISIB):
+            for kind in (k for k in (MASK, MASK_VISIB) if k not in sc.absent):
                 expected[kind].add(mn)
                 if listing[kind] is None or mn not in listing[kind]:
                     sink.error(sl.image_dir(kind) / mn, f"{kind} of gt {gt_id} is missing")

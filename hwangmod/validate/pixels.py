@@ -36,11 +36,11 @@ def load_mask_u8(path: Path, sink: Sink, size) -> np.ndarray | None:
     try:
         raw = np.frombuffer(path.read_bytes(), np.uint8)
     except OSError:
-        sink.error(path, "mask file is missing")
+        sink.file_error(path, "mask file is missing")
         return None
     im = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
     if im is None:
-        sink.error(path, "not a readable PNG (truncated or wrong format)")
+        sink.file_error(path, "not a readable PNG (truncated or wrong format)")
         return None
     if im.dtype != np.uint8 or im.ndim != 2:
         sink.error(path, f"mask must be 8-bit single-channel, got {im.dtype} with shape {im.shape}")
@@ -77,10 +77,13 @@ def check_gt_info(ic: ImageContext, inst: Instance, border: tuple[int, int, int]
     if bv is not None and np.any(_crop(V, bv) & ~_crop(M, bv)):
         sink.error(inst.visib_path, "mask_visib is not inside mask")
     n_m, n_v = int(np.count_nonzero(M)), int(np.count_nonzero(V))
-    n_valid = int(np.count_nonzero(_crop(M, bm) & (_crop(ic.depth_raw, bm) > 0))) if bm is not None else 0
     f = ic.sl.scene_gt_info
     if gi["px_count_visib"] != n_v:
         sink.error(f, f"{w}: px_count_visib is {gi['px_count_visib']} but mask_visib has {n_v} pixels")
+    if ic.depth_raw is None:  # no depth/ (another tool's dataset): px_count_valid cannot be recounted
+        n_valid = gi["px_count_valid"]
+    else:
+        n_valid = int(np.count_nonzero(_crop(M, bm) & (_crop(ic.depth_raw, bm) > 0))) if bm is not None else 0
     if gi["px_count_valid"] != n_valid:
         sink.error(f, f"{w}: px_count_valid is {gi['px_count_valid']} but mask ∩ valid depth has {n_valid} pixels")
     truncated = bm is None or bm[0] == 0 or bm[1] == 0 or bm[2] == W - 1 or bm[3] == H - 1
@@ -145,13 +148,18 @@ def _image_context(sc: SceneContext, im_id: int) -> ImageContext | None:
             sink.error(rgb_path, f"size {w}x{h} differs from {layout.CAMERA_JSON} {size[0]}x{size[1]}")
         size = size or (w, h)
     except FormatError as exc:
-        sink.format_error(exc)
+        sink.file_error(exc.path or rgb_path, exc.message)
         return None
     dpath = sl.depth(im_id)
+    if not sc.has_depth:
+        return ImageContext(sc, im_id, cam["cam_K"], size, None, None, dpath)
     try:
         depth_raw = images.load_depth_raw(dpath)
     except FormatError as exc:
-        sink.format_error(exc)
+        if exc.message.startswith("depth must be"):
+            sink.format_error(exc)
+        else:
+            sink.file_error(exc.path or dpath, exc.message)
         return None
     if (depth_raw.shape[1], depth_raw.shape[0]) != size:
         sink.error(dpath, f"size {depth_raw.shape[1]}x{depth_raw.shape[0]} differs from {size[0]}x{size[1]}")
@@ -178,22 +186,30 @@ def check_image(sc: SceneContext, im_id: int) -> tuple[int, list[Instance] | Non
     ic = _image_context(sc, im_id)
     if ic is None:
         return 0, None
+    if not sc.has_masks:  # another tool's dataset without masks: gt_info against the models themselves
+        from hwangmod.validate.nomask import check_image_without_masks
+
+        return check_image_without_masks(ic), None
     insts = [_instance(ic, g) for g in range(len(sc.gt[im_id]))]
     loaded = [i for i in insts if i is not None]
-    owner = amodal.visible_owner(ic, loaded) if len(loaded) == len(insts) else None
+    rasters = {}
+    for inst in loaded:
+        md = sc.run.models.get(inst.gt["obj_id"])
+        if md is not None:
+            rasters[inst.gt_id] = amodal.model_raster(ic, inst, md)
+    owner = amodal.visible_owner(ic, loaded, rasters) if len(loaded) == len(insts) else None
     tol = amodal.depth_tolerance(ic)
     depth_stats = []
     for inst in loaded:
-        md = sc.run.models.get(inst.gt["obj_id"])
-        border = None
-        if md is not None:
-            mr = amodal.model_raster(ic, inst, md)
-            border = amodal.check_amodal(ic, inst, mr)
+        mr = rasters.get(inst.gt_id)
+        border = None if mr is None else amodal.check_amodal(ic, inst, mr)
         check_gt_info(ic, inst, border)
-        if md is None:
+        if mr is None:
             continue
         if inst.info["visib_fract"] > 0:
             check_projection(ic, inst)
+        if ic.depth_raw is None:
+            continue
         st = amodal.visible_depth(ic, inst, mr, tol)
         if st is not None:
             depth_stats.append((inst, st))

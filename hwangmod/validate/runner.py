@@ -18,11 +18,12 @@ from pathlib import Path
 
 from hwangmod.bop import jsonio, layout
 from hwangmod.bop.dataset import load_min_visib_fract, load_scene
+from hwangmod.bop.provenance import dataset_by_hwangmod
 from hwangmod.errors import FormatError, HwangmodError
-from hwangmod.validate import coco, files, pixels, scene_json, split
+from hwangmod.validate import coco, files, notes, pixels, scene_json, split
 from hwangmod.validate.context import RunContext, SceneContext, SceneResult
 from hwangmod.validate.models import check_models
-from hwangmod.validate.report import DECODE_SAMPLE, WARNING, Report, Sink
+from hwangmod.validate.report import DECODE_SAMPLE, WARNING, Report, Sink, merge_tallies, short
 
 ALL = -1  # decode plan value: every image of the scene
 
@@ -58,6 +59,10 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
     sc.im_ids = scene_json.check_json_ids(sc)
     scene_json.check_geometry(sc)
     complete = files.check_files(sc)
+    if not sc.has_depth:
+        sink.tally("absent_depth")
+    if not sc.has_masks:
+        sink.tally("absent_masks")
     coco_doc = coco.load_coco(sc)
     check_ids = sorted(complete)
     if ctx.sample is not None and len(check_ids) > ctx.sample:
@@ -66,8 +71,6 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
     decode_ids = sorted(complete)
     if decode != ALL and len(decode_ids) > decode:
         decode_ids = random.Random(sl.scene_id + 1).sample(decode_ids, decode)
-    for im_id in sorted(decode_ids):
-        files.check_decode(sc, im_id)
     n_inst = 0
     for im_id in check_ids:
         files.check_rgb_tail(sc, im_id)
@@ -75,11 +78,13 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
         n_inst += n
         if coco_anns is not None and visible is not None:
             coco.check_coco_image(sc, im_id, coco_anns.get(im_id, []), visible)
+    for im_id in sorted(decode_ids):  # after the pixel checks: a file they found unreadable is listed once
+        files.check_decode(sc, im_id)
     if coco_doc is not None:
         coco.check_coco_images(sc, coco_doc)
     split.check_valid_poses(sc)
     visib = {i: [(g["obj_id"], gi["visib_fract"]) for g, gi in zip(sc.gt[i], sc.info[i])] for i in sc.im_ids}
-    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, True)
+    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, True, sink.tallies)
     return res, scene_json.camera_matrices(sc), len(decode_ids)
 
 
@@ -127,14 +132,21 @@ def _merge_camera_warning(findings: list, split_name: str, camera, cams: dict, s
     return [f for f in findings if not (f.severity == WARNING and f.message.endswith(scene_json.CAM_K_DIFFERS))]
 
 
-def _classes(root, infos, sink: Sink):
+def _classes(root, infos, sink: Sink, exact: bool):
     """The dataset's class map (classes.json checked against models_info; a bad file is an error and the
-    default names are used)."""
-    from hwangmod.bop.dataset import load_classes
+    default names are used). In another tool's dataset an obj_id that classes.json leaves out is a class
+    of its own (a warning says so)."""
+    from hwangmod.bop.dataset import classes_for, unmapped_obj_ids
     from hwangmod.classes import as_class_map
 
     try:
-        return load_classes(root, sorted(infos))
+        cm = classes_for(root, sorted(infos), exact)
+        if not exact:
+            left = unmapped_obj_ids(root, sorted(infos))
+            if left:
+                sink.warning(layout.DatasetLayout(root).classes, f"obj_ids {short(left)} have no class here: each is "
+                             f"a class of its own ({cm.name(left[0])}, ...) in stats, eval and export")
+        return cm
     except FormatError as exc:
         sink.format_error(exc)
         return as_class_map(sorted(infos))
@@ -159,13 +171,16 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
         camera = jsonio.load_camera(dl.camera)
     except FormatError as exc:
         sink.format_error(exc)
-    infos, models = check_models(root, sink)
+    exact = dataset_by_hwangmod(root)
+    infos, models = check_models(root, sink, exact)
+    notes.dataset_notes(root, exact, sink)
     split.check_root_files(root, sink)
     report = Report(str(root), list(splits))
-    classes = _classes(root, infos, sink)
+    classes = _classes(root, infos, sink, exact)
     for split_name in splits:
-        ctx = RunContext(root, camera, classes, models, sample, depth_tol, load_min_visib_fract(dl, split_name))
-        visib, cams, found = {}, {}, []
+        ctx = RunContext(root, camera, classes, models, sample, depth_tol, load_min_visib_fract(dl, split_name),
+                         exact)
+        visib, cams, found, tallies = {}, {}, [], {}
         sids = dl.scene_ids(split_name)
         plan = decode_plan(sids, -1 if deep else decode_sample)
         for _, sid, (res, k, n_dec) in _map([(split_name, s, plan.get(s, 0)) for s in sids], ctx, workers, progress):
@@ -179,7 +194,9 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
             report.instances_checked += res.instances_checked
             if res.ok:
                 visib[sid] = res.visib
+            merge_tallies(tallies, res.tallies)
         sink.items.extend(_merge_camera_warning(found, split_name, camera, cams, sink))
+        notes.split_notes(root, split_name, tallies, visib, exact, sink)
         split.check_split_level(root, split_name, visib, ctx, sink)
         if split_name.startswith("test"):
             split.check_targets(root, split_name, visib, sink)

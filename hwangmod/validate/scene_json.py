@@ -1,6 +1,7 @@
 """Scene JSON and geometry checks: ids agree across scene_camera / scene_gt / scene_gt_info; cam_K is a
-pinhole matrix; poses are rotations, in mm and in front of the camera when visible; the world is static
-across a scene's views (cam_*_w2c consistent with cam_*_m2c within STATIC_MM / STATIC_DEG); hwangmod's
+pinhole matrix; poses are rotations (near-rotations in other tools' datasets), in mm and in front of the
+camera when visible; the world is static across a scene's views (cam_*_w2c consistent with cam_*_m2c
+within STATIC_MM / STATIC_DEG; in other tools' datasets within each physical scene of a chunk); hwangmod's
 optional ``ripeness`` key is a number in 0..1 and separates the classes (every ripe fruit riper than every
 unripe one in a scene)."""
 
@@ -8,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.bop import layout
+from hwangmod.bop import layout, rotations
 from hwangmod.classes import as_class_map
 from hwangmod.geometry import rotation_angle_deg
 from hwangmod.validate.context import SceneContext
@@ -40,7 +41,20 @@ def check_json_ids(sc: SceneContext) -> list[int]:
 
 def _is_rotation(R) -> tuple[bool, float]:
     det = float(np.linalg.det(R))
-    return abs(det - 1) <= 1e-4 and np.allclose(R @ R.T, np.eye(3), atol=1e-4), det
+    return abs(det - 1) <= rotations.STRICT_TOL and np.allclose(R @ R.T, np.eye(3), atol=rotations.STRICT_TOL), det
+
+
+def _check_rotation(sc: SceneContext, R, where: str) -> None:
+    """hwangmod's datasets: a rotation to 1e-4. Other tools' rounded files: a near-rotation
+    (:mod:`hwangmod.bop.rotations`) is tallied (one warning per split), anything else is an error."""
+    ok, det = _is_rotation(R)
+    if ok:
+        return
+    if not sc.run.exact and rotations.is_near_rotation(R):
+        dev = rotations.deviation(R)
+        sc.sink.tally("near_rotation", 1, dev, f"{sc.sink.rel(sc.sl.scene_gt)} {where}")
+        return
+    sc.sink.error(sc.sl.scene_gt, f"{where}: cam_R_m2c is not a rotation (det {det:+.4f}, R Rᵀ ≠ I)")
 
 
 def _check_camera(sc: SceneContext, im_id: int) -> None:
@@ -64,9 +78,7 @@ def _check_poses(sc: SceneContext, im_id: int) -> None:
     for gt_id, g in enumerate(sc.gt[im_id]):
         w = f"image {im_id} gt {gt_id}"
         R, t = g["cam_R_m2c"], g["cam_t_m2c"]
-        ok, det = _is_rotation(R)
-        if not ok:
-            sink.error(f, f"{w}: cam_R_m2c is not a rotation (det {det:+.4f}, R Rᵀ ≠ I)")
+        _check_rotation(sc, R, w)
         if g["obj_id"] not in sc.run.obj_ids:
             sink.error(f, f"{w}: obj_id {g['obj_id']} is not in {layout.MODELS_INFO}")
         r = g.get("ripeness", 0.0)  # hwangmod's extra key (the toolkit ignores it)
@@ -87,26 +99,70 @@ def _check_static_world(sc: SceneContext) -> None:
     with_w2c = [i for i in im_ids if "cam_R_w2c" in sc.cams[i]]
     if with_w2c and len(with_w2c) != len(im_ids):
         sink.error(f, f"cam_R_w2c/cam_t_w2c given for {len(with_w2c)} of {len(im_ids)} images")
+    if not sc.run.exact:
+        _check_chunk_world(sc, with_w2c)
+        return
     ref = None
     for im_id in with_w2c:
-        c = sc.cams[im_id]
-        Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
-        ok, det = _is_rotation(Rw)
-        if not ok:
-            sink.error(f, f"image {im_id}: cam_R_w2c is not a rotation (det {det:+.4f})")
+        poses = _world_poses(sc, im_id)
+        if poses is None:
             return
-        poses = [(g["obj_id"], Rw.T @ g["cam_R_m2c"], Rw.T @ (g["cam_t_m2c"] - tw)) for g in sc.gt[im_id]]
         if ref is None:
             ref = (im_id, poses)
             continue
         if [p[0] for p in poses] != [p[0] for p in ref[1]]:
             continue  # different object lists: not comparable
-        for gt_id, ((_, R1, t1), (_, R0, t0)) in enumerate(zip(poses, ref[1])):
-            dt, da = float(np.linalg.norm(t1 - t0)), rotation_angle_deg(R1 @ R0.T)
-            if dt > STATIC_MM or da > STATIC_DEG:
-                sink.error(f, f"image {im_id}: gt {gt_id} moves {dt:.1f} mm / {da:.1f}° in the world "
-                           f"relative to image {ref[0]} (cam_R_w2c/cam_t_w2c inconsistent with cam_R_m2c/cam_t_m2c)")
+        for gt_id, dt, da in _movers(poses, ref[1])[:1]:
+            sink.error(f, f"image {im_id}: gt {gt_id} moves {dt:.1f} mm / {da:.1f}° in the world "
+                       f"relative to image {ref[0]} (cam_R_w2c/cam_t_w2c inconsistent with cam_R_m2c/cam_t_m2c)")
+
+
+def _world_poses(sc: SceneContext, im_id: int) -> list | None:
+    """[(obj_id, R_m2w, t_m2w)] of an image's instances; None after reporting a cam_R_w2c that is no rotation."""
+    c = sc.cams[im_id]
+    Rw, tw = c["cam_R_w2c"], c["cam_t_w2c"]
+    ok, det = _is_rotation(Rw)
+    if not ok and (sc.run.exact or not rotations.is_near_rotation(Rw)):
+        sc.sink.error(sc.sl.scene_camera, f"image {im_id}: cam_R_w2c is not a rotation (det {det:+.4f})")
+        return None
+    return [(g["obj_id"], Rw.T @ g["cam_R_m2c"], Rw.T @ (g["cam_t_m2c"] - tw)) for g in sc.gt[im_id]]
+
+
+def _movers(poses, ref) -> list[tuple[int, float, float]]:
+    """[(gt_id, mm, degrees)] of the objects whose world pose differs from ``ref``'s beyond the tolerance."""
+    out = []
+    for gt_id, ((_, R1, t1), (_, R0, t0)) in enumerate(zip(poses, ref)):
+        dt, da = float(np.linalg.norm(t1 - t0)), rotation_angle_deg(R1 @ R0.T)
+        if dt > STATIC_MM or da > STATIC_DEG:
+            out.append((gt_id, dt, da))
+    return out
+
+
+def _check_chunk_world(sc: SceneContext, with_w2c: list[int]) -> None:
+    """Another tool's scene folder is a chunk that may hold several physical scenes (BlenderProc writes up
+    to 1,000 frames of many scenes into one). Views are grouped into physical scenes: a view joins the
+    first group whose reference view has the same object list and in which at least half of the objects
+    (and two or more) keep their world pose; within a group an object that moves is an error. The number
+    of physical scenes found is tallied (``chunk_scenes``: one note per split)."""
+    groups: list[tuple[int, list]] = []
+    for im_id in with_w2c:
+        poses = _world_poses(sc, im_id)
+        if poses is None:
+            return
+        for ref_im, ref in groups:
+            if [p[0] for p in poses] != [p[0] for p in ref]:
+                continue
+            moved = _movers(poses, ref)
+            if len(poses) - len(moved) >= max(2, (len(poses) + 1) // 2):
+                for gt_id, dt, da in moved[:1]:
+                    sc.sink.error(sc.sl.scene_camera, f"image {im_id}: gt {gt_id} moves {dt:.1f} mm / {da:.1f}° in "
+                                  f"the world relative to image {ref_im}, while {len(poses) - len(moved)} of its "
+                                  f"{len(poses)} objects stay (cam_R_w2c/cam_t_w2c inconsistent with cam_R_m2c/cam_t_m2c)")
                 break
+        else:
+            groups.append((im_id, poses))
+    if len(groups) > 1:
+        sc.sink.tally("chunk_scenes", 1, len(groups), sc.sink.rel(sc.sl.dir))
 
 
 def camera_matrices(sc: SceneContext) -> dict[tuple, int]:
