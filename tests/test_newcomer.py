@@ -252,3 +252,36 @@ def test_stats_table_has_a_legend_and_plots_have_whole_number_counts(ds, tmp_pat
     h.add(np.linspace(150, 4000, 500))
     edges, (counts,) = stats.histogram_bars([h])
     assert len(edges) <= stats.MAX_BARS and counts.sum() == 500
+
+
+def test_mesh_citrus_names_the_ripeness_in_words(tmp_path, capsys):
+    rc, cap = _run(["mesh", "citrus", str(tmp_path / "u.ply"), "--ripeness", "unripe"], capsys)
+    assert rc == 0 and "unripe (ripeness 0)" in cap.out
+    assert "faces, ripeness 0.4" in _run(["mesh", "citrus", str(tmp_path / "h.ply"), "--ripeness", "0.4"], capsys)[1].out
+
+
+# ---------------------------------------------------------------- items 5 and 7: train, predict nothing, eval
+
+
+def test_train_prints_validation_loss_and_eval_of_nothing_found_says_so(ds, tmp_path, capsys):
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    run = tmp_path / "run"
+    rc, cap = _run(["train", str(ds), "--split", SPLIT, "--out", str(run), "--epochs", "1", "--batch", "4",
+                    "--val", "0.34", "--long-side", "64"], capsys)
+    assert rc == 0, cap.err
+    assert "validation loss " in cap.out.splitlines()[-1] and "ETA -" not in cap.err
+    csv = tmp_path / "nothing.csv"
+    rc, cap = _run(["predict", str(run), str(ds), "--split", SPLIT, "--out", str(csv), "--min-score", "0.9999"],
+                   capsys)
+    assert rc == 0 and cap.out.startswith("0 detections in 6 images")
+    assert "the model found nothing at score >= 0.9999" in cap.err
+    for cmd in ("poses", "ripeness"):
+        rc, cap = _run(["eval", cmd, str(csv), "--dataset", str(ds), "--split", SPLIT]
+                       + (["--no-vsd"] if cmd == "poses" else []), capsys)
+        assert rc == 0, cap.err
+        assert cap.err.strip() == ("nothing.csv holds no pose estimates: the model found nothing at score >= 0.9999 "
+                                   "(predict --min-score); every metric below counts each fruit as missed")
+    (tmp_path / "nothing.csv.json").unlink()  # results from elsewhere: no threshold to name
+    rc, cap = _run(["eval", "ripeness", str(csv), "--dataset", str(ds), "--split", SPLIT], capsys)
+    assert rc == 0 and "the method found nothing" in cap.err

@@ -46,6 +46,10 @@ def run(args) -> int:
 
     results = load_results(args.results)
     gt = load_split(args.dataset, args.split)
+    if not results:
+        from hwangmod.evaluate.results import nothing_found
+
+        print(nothing_found(args.results), file=sys.stderr)
     if args.eval_cmd == "poses":
         from hwangmod.evaluate import poses
 

@@ -49,9 +49,10 @@ def load_results(path) -> list[dict]:
     lines = text.replace("\r\n", "\n").split("\n")
     if lines and lines[-1] == "":
         lines = lines[:-1]
-    out, times = [], {}
+    out, times, header = [], {}, False
     for n, line in enumerate(lines, start=1):
         if n == 1 and line.strip().replace(" ", "") == HEADER:
+            header = True
             continue
         f = line.split(",")
         if len(f) != 7:
@@ -74,9 +75,27 @@ def load_results(path) -> list[dict]:
         times.setdefault(key, tm)
         out.append({"scene_id": sid, "im_id": im, "obj_id": obj, "score": score, "R": R.reshape(3, 3), "t": t,
                     "time": tm})
-    if not out:
+    if not out and not header:
         raise FormatError("no results", path)
-    return out
+    return out  # a header alone: a method that found nothing (hwangmod predict writes the header)
+
+
+def predict_info_path(path) -> Path:
+    """The JSON ``hwangmod predict`` writes beside its results CSV: {min_score, images, detections}."""
+    return Path(path).with_name(Path(path).name + ".json")
+
+
+def nothing_found(path) -> str:
+    """The line that says a results file holds no estimate, naming predict's score threshold where known."""
+    import json
+
+    why = "the method found nothing"
+    try:
+        info = json.loads(predict_info_path(path).read_text())
+        why = f"the model found nothing at score >= {float(info['min_score']):g} (predict --min-score)"
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return f"{Path(path).name} holds no pose estimates: {why}; every metric below counts each fruit as missed"
 
 
 def save_results(path, rows) -> None:

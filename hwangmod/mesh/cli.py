@@ -81,7 +81,9 @@ def run(args) -> int:
             raise MeshError(str(exc)) from None
         mesh = procedural.citrus_scan(r, args.seed) if args.scan_artifacts else procedural.citrus(r, args.seed)
         write_bop_ply(out, mesh, binary=args.scan_artifacts)
-        print(f"wrote {out}: {mesh.n_faces} faces, ripeness {r:g}{' (raw scan, metres)' if args.scan_artifacts else ''}")
+        word = {1.0: "ripe", 0.0: "unripe"}.get(r)
+        ripeness = f"{word} (ripeness {r:g})" if word else f"ripeness {r:g}"
+        print(f"wrote {out}: {mesh.n_faces} faces, {ripeness}{' (raw scan, metres)' if args.scan_artifacts else ''}")
         return 0
     mesh = procedural.leaf(args.seed) if args.mesh_cmd == "leaf" else procedural.branch(args.seed)
     out = _out(args.output)

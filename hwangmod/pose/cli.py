@@ -11,6 +11,7 @@ with :func:`hwangmod.errors.require` and import the torch modules inside.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 from hwangmod.errors import HwangmodError, require
@@ -87,7 +88,8 @@ def run_train(args) -> int:
         tr.load(Path(args.out) / "last.pt")
     h = tr.fit(args.epochs, None if args.budget_min is None else args.budget_min * 60)
     last = h[-1] if h else {"loss": float("nan"), "epoch": tr.epoch}
-    print(f"trained {tr.epoch} epochs ({tr.step} steps), loss {last['loss']:.4f} -> {args.out}/final.pt")
+    val_loss = f", validation loss {last['val_loss']:.4f}" if "val_loss" in last else ""
+    print(f"trained {tr.epoch} epochs ({tr.step} steps), loss {last['loss']:.4f}{val_loss} -> {args.out}/final.pt")
     return 0
 
 
@@ -107,7 +109,11 @@ def run_predict(args) -> int:
     fit = {"auto": None, "on": True, "off": False}[args.depth_fit]
     r = predict_split(args.run, args.dataset, args.split, args.out, args.threads, args.min_score, depth_fit=fit,
                       scenes=scenes, device=resolve_device(args.device))
-    print(f"{r['detections']} detections in {r['images']} images ({r['fps']:.1f} FPS) -> {args.out}")
+    fps = f"{r['fps']:.1f} FPS" if r["fps"] else "no images"
+    print(f"{r['detections']} detections in {r['images']} images ({fps}) -> {args.out}")
+    if not r["detections"] and r["images"]:
+        print(f"hwangmod: warning: the model found nothing at score >= {args.min_score:g} (--min-score): "
+              "train longer or lower --min-score", file=sys.stderr)
     return 0
 
 

@@ -14,6 +14,7 @@ at full resolution — the visible surface plus the model's radius along the ray
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -121,9 +122,10 @@ def predict_split(run, dataset, split: str, out_csv, threads: int = 1, min_score
                   progress: bool = True, depth_fit: bool | None = None, scenes=None, device: str = "cpu") -> dict:
     """Write BOP19 results for every image of a split (or of ``scenes``); returns {images, detections, fps}.
     ``depth_fit`` None: refit t from depth for rgbd models only; True: for any model (reads depth); False: never."""
+    from hwangmod.atomic import write_text_atomic
     from hwangmod.bop import images, jsonio, layout
     from hwangmod.data import depth_path
-    from hwangmod.evaluate.results import save_results
+    from hwangmod.evaluate.results import predict_info_path, save_results
 
     pred = Predictor(run, threads, min_score, device=device)
     pred.depth_fit = pred.needs_depth if depth_fit is None else depth_fit
@@ -148,4 +150,6 @@ def predict_split(run, dataset, split: str, out_csv, threads: int = 1, min_score
                 rows.append({"scene_id": sid, "im_id": im, "obj_id": d.obj_id, "score": d.score, "R": d.R, "t": d.t,
                              "time": dt})
     save_results(out_csv, rows)
-    return {"images": n_img, "detections": len(rows), "fps": n_img / t_net if t_net else None}
+    info = {"min_score": float(min_score), "images": n_img, "detections": len(rows)}
+    write_text_atomic(predict_info_path(out_csv), json.dumps(info, indent=1))
+    return {**info, "fps": n_img / t_net if t_net else None}

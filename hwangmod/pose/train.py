@@ -308,6 +308,7 @@ class Trainer:
                 if self.progress and self.step % log_every == 0:
                     rate = seen / el
                     left = (budget_s - el) if budget_s else ((total_steps - self.step) * self.batch / rate if rate else 0)
+                    left = max(0.0, left)  # the running batch may end past the budget: never "ETA -0.0"
                     print(f"\repoch {self.epoch + 1}/{epochs} step {self.step}/{total_steps} loss {loss.item():.3f} "
                           f"{rate:.1f} img/s ETA {left / 60:.1f} min", end="", file=sys.stderr)
                 if (budget_s is not None and el > budget_s) or (max_steps is not None and self.step >= max_steps):
