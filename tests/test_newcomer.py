@@ -4,6 +4,7 @@ on the terminal, checks up front, help text for every flag, readable output, a Q
 from __future__ import annotations
 
 import argparse
+import shlex
 import shutil
 import subprocess
 import sys
@@ -285,3 +286,39 @@ def test_train_prints_validation_loss_and_eval_of_nothing_found_says_so(ds, tmp_
     (tmp_path / "nothing.csv.json").unlink()  # results from elsewhere: no threshold to name
     rc, cap = _run(["eval", "ripeness", str(csv), "--dataset", str(ds), "--split", SPLIT], capsys)
     assert rc == 0 and "the method found nothing" in cap.err
+
+
+# ---------------------------------------------------------------- item 6: the README Quick start
+
+
+INPUT_FLAGS = ("--images", "--camera", "--dataset", "--source")
+
+
+def _quick_start():
+    text = (REPO / "README.md").read_text()
+    block = text.split("## Quick start\n\n```\n", 1)[1].split("```", 1)[0]
+    out = []
+    for line in block.strip().splitlines():
+        cmd, _, comment = line.partition("  #")
+        out.append((shlex.split(cmd.replace(".venv/bin/hwangmod ", "", 1)), comment.strip()))
+    return out
+
+
+def test_quick_start_inputs_come_from_make_demo_an_earlier_line_or_say_where():
+    made = {"out/demo"}  # make demo renders jobs/demo.toml there
+    ap = build_parser()
+    for argv, comment in _quick_start():
+        args = ap.parse_args(argv)
+        ins = [a for prev, a in zip(argv, argv[1:]) if not a.startswith("-")
+               and (not prev.startswith("-") or prev in INPUT_FLAGS) and ("/" in a or "." in a or a in ("real", "photos"))]
+        outs = {getattr(args, k) for k in ("out", "output") if isinstance(getattr(args, k, None), str)}
+        if argv[0] in ("merge", "mix"):
+            outs.add(argv[1])
+        for a in ins:
+            if a in outs or a.split(":")[0] in outs:
+                continue
+            root = a.split(":")[0].split("/*")[0]
+            known = (REPO / root).exists() or any(root == m or root.startswith(m + "/") for m in made)
+            assert known or root.split("/")[0] in comment or root in comment, (argv, a)
+        made |= {str(o) for o in outs} | ({str(Path(args.out).parent)} if getattr(args, "out", None) else set())
+    assert "installs hwangmod[all]" in (REPO / "README.md").read_text()
