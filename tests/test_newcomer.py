@@ -322,3 +322,13 @@ def test_quick_start_inputs_come_from_make_demo_an_earlier_line_or_say_where():
             assert known or root.split("/")[0] in comment or root in comment, (argv, a)
         made |= {str(o) for o in outs} | ({str(Path(args.out).parent)} if getattr(args, "out", None) else set())
     assert "installs hwangmod[all]" in (REPO / "README.md").read_text()
+
+
+@pytest.mark.parametrize("p0, p1", [((300, 100), (330, 130)), ((-10, 5), (20, 40)), ((310, 230), (330, 250)),
+                                    ((5, 23), (30, 60))])
+def test_a_tracking_frames_id_label_stays_inside_the_image(p0, p1):
+    from hwangmod.track.run import BANNER_PX, label_origin
+
+    W, H, tw, th = 320, 240, 40, 10
+    x, y = label_origin(p0, p1, tw, th, W, H)
+    assert 0 <= x and x + tw < W and BANNER_PX <= y - th and y < H

@@ -138,8 +138,10 @@ def draw_frames(gt: SplitGT, tracked: dict, out_dir, gif: bool = True, max_frame
                 p0, p1 = (int(x * scale), int(y * scale)), (int((x + w) * scale), int((y + h) * scale))
                 cv2.rectangle(im, p0, p1, c, 2)
                 label = f"#{order[i]}" if i in order else f"id {i}"
-                cv2.putText(im, label, (p0[0], max(12, p0[1] - 4)), cv2.FONT_HERSHEY_SIMPLEX, 0.45, c, 1, cv2.LINE_AA)
-            cv2.rectangle(im, (0, 0), (im.shape[1], 22), banner.get(m["mode"], (0, 0, 0)), -1)
+                (tw, th), _ = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+                cv2.putText(im, label, label_origin(p0, p1, tw, th, im.shape[1], im.shape[0]), cv2.FONT_HERSHEY_SIMPLEX,
+                            0.45, c, 1, cv2.LINE_AA)
+            cv2.rectangle(im, (0, 0), (im.shape[1], BANNER_PX), banner.get(m["mode"], (0, 0, 0)), -1)
             near = "" if m["nearest_ripe_mm"] is None else f"  nearest ripe {m['nearest_ripe_mm']:.0f} mm"
             cv2.putText(im, f"{m['mode'].upper()}{near}", (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
                         cv2.LINE_AA)
@@ -156,3 +158,16 @@ def draw_frames(gt: SplitGT, tracked: dict, out_dir, gif: bool = True, max_frame
     if not written:
         raise HwangmodError("nothing to draw (no frames)", out)
     return written
+
+
+BANNER_PX = 22  # the mode banner across the top of a rendered tracking frame
+
+
+def label_origin(p0, p1, tw: int, th: int, W: int, H: int) -> tuple[int, int]:
+    """Where a box's id label (``tw`` x ``th`` px) starts so it lies wholly inside the W x H frame and below
+    the banner: above the box where there is room, else just inside its top edge; shifted left at the right border."""
+    x = min(max(int(p0[0]), 0), max(W - tw - 1, 0))
+    y = int(p0[1]) - 4
+    if y - th < BANNER_PX:
+        y = max(int(p0[1]), BANNER_PX) + th + 3
+    return x, min(y, H - 3)
