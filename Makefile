@@ -5,14 +5,20 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test install lint bench clean
+PIP_VERSION := 26.3.1
+LOCK := requirements.lock
+
+.PHONY: demo test install deps lint bench clean
 
 $(BIN)/python:
+	@echo "== creating $(VENV) (python venv)"
 	$(PY) -m venv $(VENV) || python3 -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q pip==$(PIP_VERSION)
 
-$(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e ".[all]"
+# every package at the version in the lock (pyproject.toml keeps ranges for library users)
+$(STAMP): pyproject.toml $(LOCK) | $(BIN)/python
+	@echo "== installing hwangmod[all] from $(LOCK) into $(VENV) (about 2 minutes on a fresh machine)"
+	$(BIN)/pip install -q -c $(LOCK) -e ".[all]"
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -22,12 +28,18 @@ demo: $(STAMP)
 	$(BIN)/hwangmod validate out/demo
 	$(BIN)/hwangmod stats out/demo --plots out/demo/stats
 
+# system packages for the labelling UI's browser test (Debian's chromium + chromium-driver, with apt-get):
+# an explicit step that says what it installs; `make test` skips that test, with the reason, without them
+deps:
+	@if command -v chromium >/dev/null && command -v chromedriver >/dev/null; then \
+	  echo "== chromium and chromedriver present"; \
+	else \
+	  echo "== installing Debian packages chromium chromium-driver (apt-get, about 1 minute)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver; \
+	fi
+
 test: $(STAMP)
-	@# the browser tests' headless Chromium (Debian packages; as root, only when missing; else those tests skip)
-	-@command -v chromium >/dev/null && command -v chromedriver >/dev/null || { [ "$$(id -u)" = 0 ] && \
-	  { DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null 2>&1 || \
-	    { apt-get update -qq >/dev/null 2>&1 && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium chromium-driver >/dev/null 2>&1; }; } || \
-	  echo "chromium not installed: the browser tests will skip"; }
+	@echo "== running the test suite (pytest; about 6 minutes on 2 cores)"
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
 lint: $(STAMP)
