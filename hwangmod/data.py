@@ -15,6 +15,10 @@ Each item is a dict::
                 depth/); resized nearest-neighbour (depth is never blended across an edge)
     scene_id, im_id, gt_ids
 
+``R`` is a proper rotation: a dataset another tool wrote with rounded near-rotations (LM-O) gets the
+nearest rotation (:mod:`hwangmod.bop.rotations`). Datasets without depth/ or masks load as long as
+``depth`` / ``masks`` do not ask for them.
+
 Filters: ``min_visib_fract`` (instances below are dropped), ``classes`` (obj_ids), ``scenes``; images left
 without instances are kept unless ``skip_empty``. Loading decodes only what is asked for; ``cache=True``
 keeps the decoded (resized) images in memory, so epochs after the first cost no decoding.
@@ -71,7 +75,10 @@ class BopDataset:
             if scenes is not None and sid not in scenes:
                 continue
             sl = dl.scene(split, sid)
-            sc = load_scene(sl)
+            if masks and not (sl.image_dir(layout.MASK_DIR).is_dir() and sl.image_dir(layout.MASK_VISIB_DIR).is_dir()):
+                raise HwangmodError(f"no {layout.MASK_DIR}/ or {layout.MASK_VISIB_DIR}/ folder: masks=True needs "
+                                    "the dataset's masks", sl.dir)
+            sc = load_scene(sl, rotations="nearest")  # other tools' rounded near-rotations: the nearest rotation
             cams, sgt, info = sc.camera, sc.gt, sc.gt_info
             for im in sc.im_ids:
                 keep = keep_instances(sgt[im], info[im], min_visib_fract, classes)

@@ -154,8 +154,7 @@ BP_MESHES = {1: sphere(30.0), 2: sphere(25.0), 3: box(40.0, 30.0, 30.0)}
 
 def _physical_scene(seed: int):
     """Object world poses (obj_id, R_m2w, t_m2w mm): spheres 1 and 2 touching, box 3 apart."""
-    rng = np.random.default_rng(seed)
-    a = rng.uniform(-0.4, 0.4)
+    a = (-0.35, 0.45, 0.1)[seed]
     c, s = np.cos(a), np.sin(a)
     return [(1, rot_about([0, 0, 1], a), np.array([0.0, 0.0, 30.0])),
             (2, rot_about([1, 0, 0], 0.3 + a), np.array([52.0 * c, 52.0 * s, 25.0]) + [2.0, 0.0, 0.0]),
@@ -247,7 +246,7 @@ def lmo_dataset(root: Path, n_images: int = 4) -> Path:
             R = rot_about(rng.normal(size=3), rng.uniform(0, np.pi))
             if (k + j) % 3 == 0:  # LM-O's worst matrices are off a rotation at the 1e-2 level
                 R = R @ np.diag([1.0 + 0.0045 * (j + 1), 1.0, 1.0])
-            t = np.array([(j - 2) * 36.0 + rng.uniform(-3, 3), rng.uniform(-25, 25), 520.0 + 30 * j])
+            t = np.array([(j - 2) * 42.0 + rng.uniform(-3, 3), rng.uniform(-20, 20), 330.0 + 25 * j])
             poses.append((int(o), np.reshape(_round8(R), (3, 3)), np.array(_round8(t))))
         scene, anns = annotate(meshes, poses)
         cams[im_id] = {"cam_K": K.ravel(), "depth_scale": 1.0}

@@ -1,7 +1,9 @@
 """Ground truth of one split as the evaluators need it: per image K, depth scale and GT instances,
 targets (test_targets_bop19.json when present, else the toolkit's rule on gt_info), model points.
 
-Files are read through :mod:`hwangmod.bop.dataset` (load_scene, load_models); units as in BOP (mm, px)."""
+Files are read through :mod:`hwangmod.bop.dataset` (load_scene, load_models); units as in BOP (mm, px).
+Ground-truth rotations are read with the ``nearest`` rule (:mod:`hwangmod.bop.rotations`): another tool's
+rounded near-rotations are replaced by the nearest rotation, and ``SplitGT.notes`` says how many."""
 
 from __future__ import annotations
 
@@ -13,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from hwangmod.bop import dataset as bop_dataset
 from hwangmod.bop import jsonio, layout, targets
+from hwangmod.bop.rotations import NEAR_TOL
 from hwangmod.classes import ClassMap, as_class_map
 
 
@@ -36,6 +39,8 @@ class SplitGT:
     width: int
     height: int
     classes: ClassMap | None = None  # the dataset's class map (classes.json; None: the default)
+    notes: list = field(default_factory=list)  # what loading changed or could not provide (printed by eval)
+    has_depth: bool = True  # every scene has depth/ (VSD needs it)
 
     @property
     def class_map(self) -> ClassMap:
@@ -66,8 +71,12 @@ def load_split(root, split: str) -> SplitGT:
     dl.require_split(split)
     cam = jsonio.load_camera(dl.camera)
     images, scenes = {}, {}
+    fixed, worst, has_depth = 0, 0.0, True
     for sid in dl.scene_ids(split):
-        sc = bop_dataset.load_scene(dl.scene(split, sid))
+        sc = bop_dataset.load_scene(dl.scene(split, sid), rotations="nearest")
+        n, w = sc.rotation_fixes()
+        fixed, worst = fixed + n, max(worst, w)
+        has_depth &= sc.layout.image_dir(layout.DEPTH_DIR).is_dir()
         scenes[sid] = (sc.gt, sc.gt_info)
         for im, gts in sc.gt.items():
             c = sc.camera[im]
@@ -75,8 +84,12 @@ def load_split(root, split: str) -> SplitGT:
                                  "infos": sc.gt_info[im]}
     tp = dl.targets("bop19")
     tg = jsonio.load_targets(tp) if split.startswith("test") and tp.exists() else targets.targets_bop19(scenes)
+    notes = []
+    if fixed:
+        notes.append(f"{fixed} ground-truth cam_R_m2c are rotations only to within {worst:.3g} (rounded values of "
+                     f"another tool): the nearest rotation was used (tolerance {NEAR_TOL:g})")
     return SplitGT(root, split, images, tg, load_models(root), cam["width"], cam["height"],
-                   bop_dataset.dataset_classes(root))
+                   bop_dataset.dataset_classes(root), notes, has_depth)
 
 
 def group_results(results) -> dict:

@@ -57,6 +57,11 @@ def _match_count(errors, valid, threshold) -> int:
 
 
 def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
+    """The report (see the module docstring); VSD is skipped, with a note, when the split has no depth/."""
+    notes = list(gt.notes)
+    if vsd and not gt.has_depth:
+        vsd = False
+        notes.append("VSD skipped: the split has no depth images (AR is not reported; AR_MSSD and AR_MSPD are)")
     by_key = group_results(results)
     syms = {o: pe.symmetry_transforms(m.info) for o, m in gt.models.items()}
     sps = {o: pe.sym_points(m.pts, syms[o]) for o, m in gt.models.items()}
@@ -110,7 +115,8 @@ def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
     return {"targets": len(gt.targets), "valid_gts": n_valid, "estimates": len(results), "bop19": ar,
             "recall_mssd": dict(zip(map(float, MSSD_THRESHOLDS), rec_mssd.tolist())),
             "recall_mspd": dict(zip(map(float, MSPD_THRESHOLDS), rec_mspd.tolist())),
-            "accuracy": accuracy_table(per_instance, gt.class_map), "instances": per_instance, "times": _times(results)}
+            "accuracy": accuracy_table(per_instance, gt.class_map), "instances": per_instance, "times": _times(results),
+            "notes": notes, "class_names": {int(o): gt.class_map.name(o) for o in sorted(gt.models)}}
 
 
 def _paper_errors(tgt, img, ests, valid, m, K) -> list[dict]:
@@ -196,6 +202,7 @@ def format_report(rep: dict) -> str:
         lines.append(f"time: {t['mean_s'] * 1000:.1f} ms per image ({t['fps']:.1f} FPS) over {t['images']} images")
     elif not t["available"]:
         lines.append(f"time: -1 (a negative time in the results marks it unknown, as the toolkit) over {t['images']} images")
+    lines += [f"note: {n}" for n in rep.get("notes", [])]
     return "\n".join(lines)
 
 
@@ -217,7 +224,7 @@ def write_plots(rep: dict, out_dir) -> list:
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    inst = rep["instances"]
+    inst, names = rep["instances"], rep.get("class_names", {})
     fr = np.linspace(0, 0.3, 61)
     fig, ax = plt.subplots(1, 2, figsize=(10, 4))
     for o in sorted({r["obj_id"] for r in inst}):
@@ -225,7 +232,7 @@ def write_plots(rep: dict, out_dir) -> list:
         d = np.array([r["diameter"] for r in rs])
         for key, ls in (("add", "-"), ("adi", "--")):
             e = np.array([r[key] for r in rs]) / d
-            ax[0].plot(fr, [100 * np.mean(e < f) for f in fr], ls, label=f"{class_name(o)} {'ADD' if key == 'add' else 'ADD-S'}")
+            ax[0].plot(fr, [100 * np.mean(e < f) for f in fr], ls, label=f"{names.get(o, class_name(o))} {'ADD' if key == 'add' else 'ADD-S'}")
     ax[0].axvline(ADD_FRACTION, color="k", lw=0.8)
     ax[0].set_xlabel("threshold (fraction of diameter)")
     ax[0].set_ylabel("accuracy (%)")

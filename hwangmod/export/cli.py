@@ -71,11 +71,21 @@ def _print(what: str, out: str, counts: dict) -> None:
     print(f"wrote {out}", file=sys.stderr)
 
 
+def _warned(fn, *args, **kw):
+    """``fn(*args, **kw)``, printing each warning it raised as one ``hwangmod: warning:`` line on stderr."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = fn(*args, **kw)
+    for w in caught:
+        print(f"hwangmod: warning: {w.message}", file=sys.stderr)
+    return out
+
+
 def run_yolo(args) -> int:
     from hwangmod.export.yolo import export_yolo
 
-    counts = export_yolo(args.dataset, args.out, args.split, task=args.task, min_visib=_visib(args.min_visib),
-                         val=args.val, seed=args.seed, link=args.link, force=args.force)
+    counts = _warned(export_yolo, args.dataset, args.out, args.split, task=args.task,
+                     min_visib=_visib(args.min_visib), val=args.val, seed=args.seed, link=args.link, force=args.force)
     _print("yolo", args.out, counts)
     return 0
 
@@ -83,9 +93,9 @@ def run_yolo(args) -> int:
 def run_coco(args) -> int:
     from hwangmod.export.coco import export_coco
 
-    counts = export_coco(args.dataset, args.out, args.split, seg=args.seg, ignore=args.ignore,
-                         min_visib=_visib(args.min_visib), amodal=args.amodal, pose=args.pose, link=args.link,
-                         force=args.force)
+    counts = _warned(export_coco, args.dataset, args.out, args.split, seg=args.seg, ignore=args.ignore,
+                     min_visib=_visib(args.min_visib), amodal=args.amodal, pose=args.pose, link=args.link,
+                     force=args.force)
     _print("coco", args.out, counts)
     return 0
 
@@ -93,12 +103,8 @@ def run_coco(args) -> int:
 def run_linemod(args) -> int:
     from hwangmod.export.linemod import export_linemod
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        counts = export_linemod(args.dataset, args.out, args.split, min_visib=_visib(args.min_visib), test=args.test,
-                                seed=args.seed, link=args.link, force=args.force)
-    for w in caught:
-        print(f"hwangmod: warning: {w.message}", file=sys.stderr)
+    counts = _warned(export_linemod, args.dataset, args.out, args.split, min_visib=_visib(args.min_visib),
+                     test=args.test, seed=args.seed, link=args.link, force=args.force)
     _print("linemod data/", args.out, {k: {"train examples": v["train"], "test examples": v["test"],
                                            "with several instances of the object (first used)": v["multi"]}
                                        for k, v in counts.items()})
@@ -108,6 +114,6 @@ def run_linemod(args) -> int:
 def run_webdataset(args) -> int:
     from hwangmod.export.webdataset import export_webdataset
 
-    counts = export_webdataset(args.dataset, args.out, args.split, shard_size=args.shard_size, force=args.force)
+    counts = _warned(export_webdataset, args.dataset, args.out, args.split, shard_size=args.shard_size, force=args.force)
     _print("webdataset", args.out, {s: {"samples": n} for s, n in counts.items()})
     return 0

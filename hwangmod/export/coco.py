@@ -9,7 +9,9 @@ Per annotation: ``segmentation`` of the **visible** mask — polygons on pixel e
 (:func:`polygons.edge_polygons`; holes filled, the only loss) or, with ``seg="rle"``, compressed RLE (exact;
 Detectron2 then needs ``INPUT.MASK_FORMAT = "bitmask"``); ``bbox`` the visible box ``[x, y, w, h]`` float with
 COCO's ``w = x2 - x1 + 1``; ``area`` the visible pixel count; ``obj_id``, ``gt_id``, ``visib_fract``.
-Category ids are the paper's class index + 1, so a contiguous mapping of sorted ids gives ripe 0, unripe 1.
+Category ids are the class index + 1 (:func:`common.export_class_names`: for citrus the paper's, so a
+contiguous mapping of sorted ids gives ripe 0, unripe 1; for other objects one class per obj_id, named
+``obj_XXXXXX`` where no classes.json names it).
 
 Low visibility (``visib_fract < 0.1``, :data:`hwangmod.bop.coco.IGNORE_VISIB_FRACT`), by ``ignore``:
 ``crowd`` (default) writes ``iscrowd = 1`` — Detectron2's mapper drops crowd instances from training,
@@ -46,8 +48,10 @@ def instances_file(split: str) -> str:
     return f"instances_{split}.json"
 
 
-def categories() -> list[dict]:
-    return [{"id": i + 1, "name": n, "supercategory": "citrus"} for i, n in enumerate(CLASS_ORDER)]
+def categories(names=CLASS_ORDER) -> list[dict]:
+    """COCO categories of the export's class list (:func:`common.export_class_names`): id = index + 1."""
+    sup = "citrus" if all(n in CLASS_ORDER for n in names) else "object"
+    return [{"id": i + 1, "name": n, "supercategory": sup} for i, n in enumerate(names)]
 
 
 def rle(mask: np.ndarray) -> dict:
@@ -98,7 +102,7 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
     for split in src.splits:
         (out / split).mkdir(exist_ok=True)
         doc = {"info": {"description": f"{src.dl.root.name} {split}, exported by hwangmod", "version": "1.0"},
-               "licenses": [], "categories": categories(), "images": [], "annotations": []}
+               "licenses": [], "categories": categories(src.class_names), "images": [], "annotations": []}
         for s, sid in src.scenes:
             if s != split:
                 continue
@@ -124,4 +128,5 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
         write_text_atomic(out / ANNOTATIONS / instances_file(split), json.dumps(doc, separators=(",", ":")))
         counts[split] = {"images": len(doc["images"]), "annotations": len(doc["annotations"])}
     bar.close()
+    src.warn_rotation_fixes()
     return counts

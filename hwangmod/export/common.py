@@ -18,7 +18,7 @@ import numpy as np
 
 from hwangmod.bop import layout
 from hwangmod.bop.dataset import SceneData, dataset_classes, load_scene
-from hwangmod.classes import ClassMap
+from hwangmod.classes import CLASS_ORDER, ClassMap
 from hwangmod.errors import HwangmodError
 
 TRAIN, VAL = "train", "val"
@@ -88,14 +88,35 @@ def visible_box(info: dict) -> tuple[int, int, int, int]:
     return x, y, x + w + 1, y + h + 1
 
 
+def export_class_names(classes: ClassMap) -> list[str]:
+    """The class list an export writes, position = class index (YOLO ``cls``, COCO ``category_id - 1``).
+
+    A citrus map (every class ripe or unripe: hwangmod's datasets, or a classes.json that says so) gives
+    :data:`~hwangmod.classes.CLASS_ORDER` whole (ripe 0, unripe 1, the paper's index, both listed even
+    when one is absent). Otherwise the citrus classes present come first, in that order, then every other
+    class by its smallest obj_id; an obj_id without a class is a class of its own named ``obj_XXXXXX``
+    (:func:`hwangmod.bop.dataset.classes_for`), so a dataset without classes.json whose models are
+    numbered 1..N gets class index obj_id - 1 and COCO category id = obj_id, as the BOP toolkit's
+    scene_gt_coco."""
+    names = list(dict.fromkeys(classes[o] for o in sorted(classes)))
+    others = [n for n in names if n not in CLASS_ORDER]
+    if not others:
+        return list(CLASS_ORDER)
+    return [c for c in CLASS_ORDER if c in names] + others
+
+
 class Source:
-    """A dataset opened for export: its layout, classes and the (split, scene_id) pairs selected."""
+    """A dataset opened for export: its layout, classes and the (split, scene_id) pairs selected. cam_R_m2c
+    are read with the ``nearest`` rule (:mod:`hwangmod.bop.rotations`): another tool's rounded
+    near-rotations are replaced by the nearest rotation, and :meth:`warn_rotation_fixes` says how many."""
 
     def __init__(self, dataset, splits=None, need_masks: bool = True):
         self.dl = layout.DatasetLayout(dataset)
         self.splits = self.dl.select_splits(splits)
         self.classes: ClassMap = dataset_classes(self.dl.root)
+        self.class_names = export_class_names(self.classes)
         self.scenes = [(s, sid) for s in self.splits for sid in self.dl.scene_ids(s)]
+        self.fixes: dict[tuple[str, int], tuple[int, float]] = {}
         if need_masks:
             for s, sid in self.scenes:
                 sl = self.dl.scene(s, sid)
@@ -104,20 +125,33 @@ class Source:
                         raise HwangmodError(f"no {kind}/ folder: this export needs the dataset's masks", sl.dir)
 
     def load(self, split: str, scene_id: int) -> SceneData:
-        sc = load_scene(self.dl.scene(split, scene_id))
+        sc = load_scene(self.dl.scene(split, scene_id), rotations="nearest")
         if sc.gt_info is None:  # pragma: no cover - load_scene raises for a missing file
             raise HwangmodError("scene_gt_info is missing", sc.layout.dir)
+        n, worst = sc.rotation_fixes()
+        if n:
+            self.fixes[(split, scene_id)] = (n, worst)
         return sc
+
+    def warn_rotation_fixes(self) -> None:
+        """One warning (``warnings.warn``) when near-rotations were replaced by their nearest rotation."""
+        if self.fixes:
+            import warnings
+
+            n = sum(v[0] for v in self.fixes.values())
+            worst = max(v[1] for v in self.fixes.values())
+            warnings.warn(f"{n} cam_R_m2c in {len(self.fixes)} scenes are rotations only to within "
+                          f"{worst:.3g}: the nearest rotation was used", stacklevel=2)
 
     def images(self, split: str, scene_id: int) -> list[ImageRecord]:
         sc = self.load(split, scene_id)
         return [ImageRecord(split, sc, im) for im in sc.im_ids]
 
     def class_index(self, obj_id: int) -> int:
-        c = self.classes.index(obj_id)
-        if c < 0:
-            raise HwangmodError(f"obj_id {obj_id} has no class (see classes.json)", self.dl.root)
-        return c
+        """The export's class index of ``obj_id`` (:func:`export_class_names`)."""
+        if int(obj_id) in self.classes:
+            return self.class_names.index(self.classes[obj_id])
+        raise HwangmodError(f"obj_id {obj_id} has no class (see classes.json)", self.dl.root)
 
     def count_images(self) -> int:
         return sum(len(self.load(s, sid).im_ids) for s, sid in self.scenes)

@@ -42,7 +42,7 @@ def sample_members(rec: common.ImageRecord, src: common.Source) -> list[tuple[st
     depth = sl.depth(im)
     names = shards.member_names(rec.key, rec.rgb.suffix.lstrip("."), range(len(gts)), depth.exists())
     labels = {"split": rec.split, "scene_id": rec.scene_id, "im_id": im, "camera": _plain(rec.camera),
-              "gt": _plain(gts), "gt_info": _plain(infos), "classes": [src.classes.index(g["obj_id"]) for g in gts]}
+              "gt": _plain(gts), "gt_info": _plain(infos), "classes": [src.class_index(g["obj_id"]) for g in gts]}
     out = []
     for field, name in names.items():
         if field == shards.RGB:
@@ -86,4 +86,5 @@ def export_webdataset(dataset, out, splits=None, shard_size: int = 1000, force: 
             index.append({"name": name, "split": split, "samples": len(chunk)})
     bar.close()
     write_text_atomic(out / shards.INDEX, json.dumps({"shards": index}, indent=1) + "\n")
+    src.warn_rotation_fixes()
     return {s: sum(e["samples"] for e in index if e["split"] == s) for s in src.splits}

@@ -8,7 +8,8 @@
 
 ``detect``: ``cls cx cy w h`` of the **visible** box (BOP ``bbox_visib`` as pixel edges: x2 = x + w + 1).
 ``segment``: ``cls x1 y1 x2 y2 ...``, the visible mask as one ring (:func:`polygons.yolo_polygon`).
-``cls`` is the paper's class index (ripe 0, unripe 1) from obj_id via the dataset's class map. Instances
+``cls`` is the export's class index (:func:`common.export_class_names`: the paper's ripe 0, unripe 1 for
+citrus; one class per obj_id, ``obj_XXXXXX``, for objects no classes.json names). Instances
 with ``visib_fract < min_visib`` (and those with no visible pixel) are left out; an image left without
 instances keeps an empty label file (a background image). Whole scenes go to train or val
 (:func:`common.assign_parts`); with no val scene, data.yaml's val is the train folder.
@@ -56,11 +57,11 @@ def _label_lines(rec: common.ImageRecord, src: common.Source, task: str, min_vis
     return lines
 
 
-def data_yaml(out: Path, have_val: bool) -> str:
-    names = "\n".join(f"  {i}: {n}" for i, n in enumerate(CLASS_ORDER))
+def data_yaml(out: Path, have_val: bool, class_names=CLASS_ORDER) -> str:
+    names = "\n".join(f"  {i}: {n}" for i, n in enumerate(class_names))
     val = "images/val" if have_val else "images/train  # no scene was held out (--val 0)"
     return (f"# written by hwangmod export yolo\npath: {out.resolve()}\ntrain: images/train\nval: {val}\n"
-            f"nc: {len(CLASS_ORDER)}\nnames:\n{names}\n")
+            f"nc: {len(class_names)}\nnames:\n{names}\n")
 
 
 def export_yolo(dataset, out, splits=None, task: str = "detect", min_visib: float = 0.1, val: float = 0.2,
@@ -89,5 +90,6 @@ def export_yolo(dataset, out, splits=None, task: str = "detect", min_visib: floa
             counts[part]["instances"] += len(lines)
             bar.update(1)
     bar.close()
-    write_text_atomic(out / DATA_YAML, data_yaml(out, counts[common.VAL]["images"] > 0))
+    write_text_atomic(out / DATA_YAML, data_yaml(out, counts[common.VAL]["images"] > 0, src.class_names))
+    src.warn_rotation_fixes()
     return counts

@@ -34,8 +34,8 @@ depth-test visibility, raster and Cycles engines, depth_scale 1 and 0.1 mm):
 * **pixels visible for two instances**: none in hwangmod's datasets (visibility from the instance
   pass). Other tools' masks come from the toolkit's depth test, which marks a pixel visible for every
   model within its delta of the scene, so two touching objects may share edge pixels: allowed where both
-  re-rasters cover the pixel (within 1 px) at depths within :data:`DEPTH_TEST_DELTA_MM` (+ ``tol``) of
-  each other, up to ``max(SHARED_MIN_PX, SHARED_MAX_FRACT x the smaller mask)`` pixels (one note per
+  re-rasters cover the pixel (within 1 px) and each lies at most :data:`DEPTH_TEST_DELTA_MM` (+ ``tol``)
+  behind the scene's depth (the toolkit's own rule), up to ``max(SHARED_MIN_PX, SHARED_MAX_FRACT x the smaller mask)`` pixels (one note per
   split); a larger or unexplained overlap is an error everywhere.
 """
 
@@ -245,24 +245,27 @@ def visible_owner(ic: ImageContext, insts: list[Instance], rasters: dict | None 
 
 
 def _depth_at(mr: ModelRaster | None, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """The re-raster's depth (mm) at image pixels (xs, ys), each the largest within 1 px (the toolkit's
-    half-pixel shift moves silhouette edges by up to a pixel); 0 where it has none."""
+    """The re-raster's depth (mm) at image pixels (xs, ys), each the nearest surface within 1 px (the
+    toolkit's half-pixel shift moves silhouette edges by up to a pixel); 0 where it has none."""
     out = np.zeros(xs.shape, np.float64)
     if mr is None or mr.box is None:
         return out
     x0, y0, x1, y1 = mr.box
     inside = (xs >= x0) & (xs <= x1) & (ys >= y0) & (ys <= y1)
-    grown = cv2.dilate(mr.depth.astype(np.float32), _K3)
-    out[inside] = grown[ys[inside] - y0, xs[inside] - x0]
+    d = np.where(mr.depth > 0, mr.depth, np.inf).astype(np.float32)
+    near = cv2.erode(d, _K3)
+    out[inside] = near[ys[inside] - y0, xs[inside] - x0]
+    out[~np.isfinite(out)] = 0.0
     return out
 
 
 def shared_by_depth_test(ic: ImageContext, a: Instance, b: Instance, sel: np.ndarray, at: tuple[int, int],
                          rasters: dict) -> bool:
     """Whether the pixels ``sel`` (a crop of the image at ``at`` = (x, y)) that ``a`` and ``b`` both mark
-    visible are what the toolkit's depth test gives: both models cover each of them (within 1 px) at
-    depths within :data:`DEPTH_TEST_DELTA_MM` (+ the depth tolerance) of each other, and they are at most
-    ``max(SHARED_MIN_PX, SHARED_MAX_FRACT x the smaller mask_visib)`` pixels."""
+    visible are what the toolkit's depth test gives: both models cover each of them (within 1 px) and
+    each lies at most :data:`DEPTH_TEST_DELTA_MM` (+ the depth tolerance) behind the scene's depth there
+    (or the depth is missing; without depth/: the two within the delta of each other), and they are at
+    most ``max(SHARED_MIN_PX, SHARED_MAX_FRACT x the smaller mask_visib)`` pixels."""
     ys, xs = np.nonzero(sel)
     xs, ys = xs + at[0], ys + at[1]
     n = xs.size
@@ -271,7 +274,11 @@ def shared_by_depth_test(ic: ImageContext, a: Instance, b: Instance, sel: np.nda
         return False
     da, db = _depth_at(rasters.get(a.gt_id), xs, ys), _depth_at(rasters.get(b.gt_id), xs, ys)
     delta = DEPTH_TEST_DELTA_MM + depth_tolerance(ic)
-    return bool(np.all((da > 0) & (db > 0) & (np.abs(da - db) <= delta)))
+    covered = (da > 0) & (db > 0)
+    if ic.depth_mm is None:
+        return bool(np.all(covered & (np.abs(da - db) <= delta)))
+    scene = ic.depth_mm[ys, xs]  # the toolkit's rule itself: each model within delta of the scene (or no depth)
+    return bool(np.all(covered & (((da - scene <= delta) & (db - scene <= delta)) | (scene == 0))))
 
 
 def check_missed(ic: ImageContext, inst: Instance, mr: ModelRaster, owner: np.ndarray, tol: float) -> None:

@@ -4,7 +4,7 @@ and the whole mesh (vertices mm, triangle faces) that :mod:`hwangmod.validate.am
 
 models_info is compared with the toolkit's own computation (``calc_model_info.py``: bbox and exact
 diameter over the vertices) within ``max(0.01 mm, 1e-4 x diameter)`` (its rounding). The BOP
-benchmark ships a models_eval/models_info.json equal to models/' (LM-O), while models_eval/ holds
+benchmark ships a models_eval/ models_info equal to models/' (LM-O), while models_eval/ holds
 resampled meshes whose vertices lie up to the sampling distance off the originals: in datasets hwangmod
 did not write, a models_eval/ entry within :data:`EVAL_INFO_TOL` of the diameter is tallied
 (``models_eval_info``, one warning per run with the worst deviation), beyond it an error."""
@@ -32,7 +32,7 @@ def _subsample(n: int, k: int) -> np.ndarray:
 
 def check_models(root: Path, sink: Sink, exact: bool = True) -> tuple[dict[int, dict], dict[int, ModelData]]:
     """-> (models/ models_info {obj_id: record}, {obj_id: ModelData}); every problem goes to ``sink``
-    (``exact``: hwangmod's dataset, whose models_eval/models_info.json is computed from models_eval/)."""
+    (``exact``: hwangmod's dataset, whose models_eval/ models_info is computed from models_eval/)."""
     from hwangmod.bop.ply import read_ply_strict
     from hwangmod.mesh.info import model_info
 

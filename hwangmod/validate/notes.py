@@ -11,7 +11,7 @@ Per split, from the scenes' tallies (:meth:`hwangmod.validate.report.Sink.tally`
   (one **warning**: eval, export and BopDataset use the nearest rotation);
 * hwangmod's valid-poses files absent from another tool's dataset (their checks skipped).
 
-Per dataset: ``models_eval_info`` (a warning: models_eval/models_info.json within the resampling
+Per dataset: ``models_eval_info`` (a warning: models_eval/ models_info within the resampling
 tolerance of its meshes) and an absent models_eval/ (evaluation then uses models/).
 """
 
