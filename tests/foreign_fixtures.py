@@ -97,7 +97,7 @@ def _dist(depth, Kc):
     return depth * np.sqrt(xs[None, :] ** 2 + ys[:, None] ** 2 + 1.0)
 
 
-def annotate(meshes, poses):
+def annotate(meshes, poses, K=K):
     """The toolkit's annotation of one view: (scene depth mm, [(mask, mask_visib, gt_info)]). Models are
     rendered as pyrender samples pixels (u = i + 0.5: K with cx, cy moved by -0.5) on the 3W x 3H canvas."""
     Kt = K.copy()
@@ -168,8 +168,10 @@ def _bp_views(seed: int):
         yield look_at(eye, [0.0, 0.0, 25.0])
 
 
-def blenderproc_dataset(root: Path) -> Path:
-    """A BlenderProc write_bop output (see the module docstring) at ``root``; returns it."""
+def blenderproc_dataset(root: Path, cameras: int = 1) -> Path:
+    """A BlenderProc write_bop output (see the module docstring) at ``root``; returns it. ``cameras`` > 1:
+    the images cycle through that many intrinsics (fx, fy scaled by 1 + 4 % per camera, camera.json the
+    first), as a multi-camera dataset with per-image cam_K."""
     root = Path(root)
     write_models(root / "models", BP_MESHES)
     (root / "camera.json").write_text(json.dumps({"cx": K[0, 2], "cy": K[1, 2], "depth_scale": 1.0, "fx": K[0, 0],
@@ -183,8 +185,9 @@ def blenderproc_dataset(root: Path) -> Path:
             world = _physical_scene(seed)
             for R_w2c, t_w2c in _bp_views(seed):
                 poses = [(o, R_w2c @ R, R_w2c @ t + t_w2c) for o, R, t in world]
-                scene, anns = annotate(BP_MESHES, poses)
-                cams[im_id] = {"cam_K": K.ravel(), "depth_scale": 1.0}
+                Ki = K @ np.diag([1.0 + 0.04 * ((im_id + chunk) % cameras), 1.0 + 0.04 * ((im_id + chunk) % cameras), 1.0])
+                scene, anns = annotate(BP_MESHES, poses, Ki)
+                cams[im_id] = {"cam_K": Ki.ravel(), "depth_scale": 1.0}
                 if w2c:
                     cams[im_id].update(cam_R_w2c=R_w2c.ravel(), cam_t_w2c=t_w2c)
                 gts[im_id] = [{"cam_R_m2c": R.ravel(), "cam_t_m2c": t, "obj_id": o} for o, R, t in poses]

@@ -276,3 +276,23 @@ def test_near_rotation_rules():
         p = __import__("pathlib").Path(__import__("tempfile").mkdtemp()) / "g.json"
         jsonio.save_json(p, {0: [{"cam_R_m2c": (R * 1.1).ravel(), "cam_t_m2c": [0, 0, 1], "obj_id": 1}]})
         jsonio.load_scene_gt(p, rotations="nearest")
+
+
+def test_exporters_skip_images_that_do_not_decode(bp, tmp_path, capsys):
+    j = bp / "train_pbr/000000/rgb/000001.jpg"
+    j.write_bytes(j.read_bytes()[: len(j.read_bytes()) // 2])
+    for target in ("yolo", "coco"):
+        assert main(["export", target, str(bp), str(tmp_path / target)]) == 0
+        err = capsys.readouterr().err
+        assert "1 images skipped: their rgb file does not decode" in err and "000001.jpg" in err
+    names = {p.name for p in (tmp_path / "coco/train_pbr").iterdir()}
+    assert len(names) == 5 and "train_pbr_000000_000001.jpg" not in names
+
+
+def test_multi_camera_split_with_per_image_cam_k(tmp_path, capsys):
+    root = blenderproc_dataset(tmp_path / "multi", cameras=3)
+    rc, lines = _lines(capsys, "validate", str(root))
+    assert rc == 0 and not any(line.startswith(("error", "warning")) for line in lines), lines
+    note = [line for line in lines if line.startswith("note") and "camera.json" in line]
+    assert len(note) == 1 and "6 images use 3 different cam_K, 4 of them not camera.json's" in note[0]
+    assert validate_dataset(root).images_checked == 6

@@ -128,5 +128,5 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
         write_text_atomic(out / ANNOTATIONS / instances_file(split), json.dumps(doc, separators=(",", ":")))
         counts[split] = {"images": len(doc["images"]), "annotations": len(doc["annotations"])}
     bar.close()
-    src.warn_rotation_fixes()
+    src.warn()
     return counts

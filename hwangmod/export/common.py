@@ -78,6 +78,25 @@ class ImageRecord:
         return out
 
 
+def rgb_problem(path: Path) -> str | None:
+    """Why an rgb file cannot be exported (missing, empty, truncated, a damaged PNG chunk, an unreadable
+    header: :func:`hwangmod.bop.images.damage` and ``header_size``), or None."""
+    from hwangmod.bop import images
+    from hwangmod.errors import FormatError
+
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        return f"cannot read ({exc.strerror})"
+    why = images.damage(data) if data else "empty file"
+    if why is None:
+        try:
+            images.header_size(path)
+        except FormatError as exc:
+            why = exc.message
+    return why
+
+
 def image_key(split: str, scene_id: int, im_id: int) -> str:
     return f"{split}_{layout.scene_name(scene_id)}_{int(im_id):06d}"
 
@@ -108,7 +127,7 @@ def export_class_names(classes: ClassMap) -> list[str]:
 class Source:
     """A dataset opened for export: its layout, classes and the (split, scene_id) pairs selected. cam_R_m2c
     are read with the ``nearest`` rule (:mod:`hwangmod.bop.rotations`): another tool's rounded
-    near-rotations are replaced by the nearest rotation, and :meth:`warn_rotation_fixes` says how many."""
+    near-rotations are replaced by the nearest rotation, and :meth:`warn` says how many."""
 
     def __init__(self, dataset, splits=None, need_masks: bool = True):
         self.dl = layout.DatasetLayout(dataset)
@@ -117,6 +136,7 @@ class Source:
         self.class_names = export_class_names(self.classes)
         self.scenes = [(s, sid) for s in self.splits for sid in self.dl.scene_ids(s)]
         self.fixes: dict[tuple[str, int], tuple[int, float]] = {}
+        self.skipped: dict[Path, str] = {}  # rgb files that do not decode -> why
         if need_masks:
             for s, sid in self.scenes:
                 sl = self.dl.scene(s, sid)
@@ -133,8 +153,11 @@ class Source:
             self.fixes[(split, scene_id)] = (n, worst)
         return sc
 
-    def warn_rotation_fixes(self) -> None:
-        """One warning (``warnings.warn``) when near-rotations were replaced by their nearest rotation."""
+    def warn(self) -> None:
+        """What the export changed or left out, as warnings (``warnings.warn``; the CLI prints them): the
+        images skipped as undecodable (:meth:`warn_skipped`), and the near-rotations replaced by their
+        nearest rotation."""
+        self.warn_skipped()
         if self.fixes:
             import warnings
 
@@ -144,8 +167,26 @@ class Source:
                           f"{worst:.3g}: the nearest rotation was used", stacklevel=2)
 
     def images(self, split: str, scene_id: int) -> list[ImageRecord]:
+        """The scene's images whose rgb file is whole (:meth:`rgb_problem`); the others are skipped, counted
+        and named by :meth:`warn_skipped` (never copied into an export)."""
         sc = self.load(split, scene_id)
-        return [ImageRecord(split, sc, im) for im in sc.im_ids]
+        out = []
+        for im in sc.im_ids:
+            rec = ImageRecord(split, sc, im)
+            why = rgb_problem(rec.rgb)
+            if why is None:
+                out.append(rec)
+            else:
+                self.skipped.setdefault(rec.rgb, why)
+        return out
+
+    def warn_skipped(self) -> None:
+        """One warning naming how many images were skipped because their rgb file does not decode."""
+        if self.skipped:
+            import warnings
+
+            (p, why), n = next(iter(self.skipped.items())), len(self.skipped)
+            warnings.warn(f"{n} images skipped: their rgb file does not decode (first: {p}: {why})", stacklevel=2)
 
     def class_index(self, obj_id: int) -> int:
         """The export's class index of ``obj_id`` (:func:`export_class_names`)."""

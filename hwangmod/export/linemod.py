@@ -163,5 +163,5 @@ def export_linemod(dataset, out, splits=None, min_visib: float = 0.1, test: floa
         common.place(src.dl.model(obj), out / "models" / model_file(obj), link)
     write_text_atomic(out / "models" / "models_info.yml",
                       _yaml_map({o: [(k, float(info_all[o][k])) for k in INFO_KEYS] for o in obj_ids}))
-    src.warn_rotation_fixes()
+    src.warn()
     return counts

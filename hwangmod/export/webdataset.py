@@ -86,5 +86,5 @@ def export_webdataset(dataset, out, splits=None, shard_size: int = 1000, force: 
             index.append({"name": name, "split": split, "samples": len(chunk)})
     bar.close()
     write_text_atomic(out / shards.INDEX, json.dumps({"shards": index}, indent=1) + "\n")
-    src.warn_rotation_fixes()
+    src.warn()
     return {s: sum(e["samples"] for e in index if e["split"] == s) for s in src.splits}

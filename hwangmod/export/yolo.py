@@ -91,5 +91,5 @@ def export_yolo(dataset, out, splits=None, task: str = "detect", min_visib: floa
             bar.update(1)
     bar.close()
     write_text_atomic(out / DATA_YAML, data_yaml(out, counts[common.VAL]["images"] > 0, src.class_names))
-    src.warn_rotation_fixes()
+    src.warn()
     return counts

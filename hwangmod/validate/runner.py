@@ -122,14 +122,24 @@ def _map(tasks, ctx: RunContext, workers: int, progress: bool):
     bar and bar.close()
 
 
-def _merge_camera_warning(findings: list, split_name: str, camera, cams: dict, sink: Sink) -> list:
+def _merge_camera_warning(findings: list, split_name: str, camera, cams: dict, sink: Sink, exact: bool = True) -> list:
     """When the whole split used one cam_K that camera.json disagrees with: one warning on camera.json
-    stating both, instead of the same per-image warning on every image of the split."""
+    stating both, instead of the same per-image warning on every image of the split. In another tool's
+    dataset with several cameras (per-image cam_K, which BOP allows): one note instead of the warnings."""
+    def per_image(f):
+        return f.severity == WARNING and f.message.endswith(scene_json.CAM_K_DIFFERS)
+
     msg = scene_json.camera_json_disagrees(camera, cams)
     if msg is None:
-        return findings
+        n = sum(map(per_image, findings))
+        if exact or not n or len(cams) < 2:
+            return findings
+        sink.note(layout.DatasetLayout(sink.root).camera, f"split {split_name}: {sum(cams.values())} images use "
+                  f"{len(cams)} different cam_K, {n} of them not {layout.CAMERA_JSON}'s (per-image intrinsics, as "
+                  f"BOP's {layout.SCENE_CAMERA} allows; each image is checked with its own)")
+        return [f for f in findings if not per_image(f)]
     sink.warning(layout.DatasetLayout(sink.root).camera, f"split {split_name}: {msg}")
-    return [f for f in findings if not (f.severity == WARNING and f.message.endswith(scene_json.CAM_K_DIFFERS))]
+    return [f for f in findings if not per_image(f)]
 
 
 def _classes(root, infos, sink: Sink, exact: bool):
@@ -195,7 +205,7 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
             if res.ok:
                 visib[sid] = res.visib
             merge_tallies(tallies, res.tallies)
-        sink.items.extend(_merge_camera_warning(found, split_name, camera, cams, sink))
+        sink.items.extend(_merge_camera_warning(found, split_name, camera, cams, sink, exact))
         notes.split_notes(root, split_name, tallies, visib, exact, sink)
         split.check_split_level(root, split_name, visib, ctx, sink)
         if split_name.startswith("test"):
