@@ -190,3 +190,59 @@ def test_kill_minus_9_inside_cycles_scenes_then_resume(reference, tmp_path):
     assert main(["validate", str(out)]) == 0
     st = job_status(job)
     assert st["scenes_done"] == SCENES and st["finalized"] and not st["failed"] and not st["in_progress"]
+
+
+# ---------------------------------------------------------------- Ctrl-C and SIGTERM (issue 25)
+def _interrupt_inside_render(job, out, sig):
+    """Start a render, send ``sig`` once its progress marker says it is rendering a view, and return
+    (exit code, seconds from the signal to the exit, stderr)."""
+    p = subprocess.Popen([sys.executable, "-m", "hwangmod", "render", str(job), "--no-progress"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    marker = marker_path(out, SPLIT, p.pid)
+    t0 = time.time()
+    while p.poll() is None and time.time() - t0 < 120:
+        rec = read_marker(marker)
+        if rec is not None and rec["stage"] == "render":
+            break
+        time.sleep(0.002)
+    assert p.poll() is None, "the render ended before it reached a view"
+    p.send_signal(sig)
+    t_sig = time.time()
+    try:
+        _, err = p.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        _, err = p.communicate()
+        pytest.fail(f"{sig.name} did not stop the render within 30 s: {err[-1500:]}")
+    return p.returncode, time.time() - t_sig, err
+
+
+def test_ctrl_c_and_sigterm_stop_a_cycles_render_then_resume_to_the_same_bytes(reference, tmp_path):
+    _, ref = reference
+    job = _job(tmp_path, "sig")
+    out = tmp_path / "out-sig"
+    for sig, code in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+        rc, seconds, err = _interrupt_inside_render(job, out, sig)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert rc == code and seconds < 10, (sig, rc, seconds, err[-1500:])
+        assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-1500:]
+        assert len(lines) == 1 and lines[0].startswith(f"hwangmod: {sig.name}: interrupted in scene "), lines
+    assert len(_complete(out / SPLIT)) < SCENES  # something was left for the resume
+    assert main(["render", str(job), "--no-progress"]) == 0
+    assert [str(p) for p in out.rglob("*") if TMP_PREFIX in p.name] == []
+    assert _differences(_files(out), ref) == []
+
+
+@pytest.mark.parametrize("denoiser", ["oidn", "oidn-balanced"])
+def test_denoised_renders_are_deterministic(tmp_path, denoiser):
+    """The presets' denoisers (OIDN, OIDN balanced): inline and a one-thread subprocess give the same bytes."""
+    extra = f'denoiser = "{denoiser}"\n'
+    a = render_job(_job(tmp_path, "da", scenes=1, extra=extra), progress=False)
+    job_b = _job(tmp_path, "db", scenes=1, extra=extra + "threads = 1\n")
+    r = subprocess.run([sys.executable, "-m", "hwangmod", "render", str(job_b), "--no-progress"], capture_output=True)
+    assert a.finalized and r.returncode == 0, r.stderr.decode()[-2000:]
+    fa, fb = _files(tmp_path / "out-da"), _files(tmp_path / "out-db")
+    assert sum(k.endswith(".jpg") for k in fa) == VIEWS and _differences(fa, fb) == []
+    plain = render_job(_job(tmp_path, "dn", scenes=1), progress=False)  # the denoiser did change the RGB
+    fn = _files(tmp_path / "out-dn")
+    assert plain.finalized and any(fa[k] != fn[k] for k in fa if k.endswith(".jpg"))

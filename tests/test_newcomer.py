@@ -204,9 +204,7 @@ def test_calibrate_warns_on_a_poor_fit_in_one_line(tmp_path, capsys, monkeypatch
 # ---------------------------------------------------------------- item 5: help and output
 
 # commands whose modules others are changing (hwangmod/farm/, hwangmod/validate/): their missing help is theirs
-HELP_PENDING = {("render", "--no-progress"), ("validate", "dataset"), ("validate", "--json"),
-                ("jobs status", "job"), ("jobs status", "--out"), ("jobs status", "--scenes"),
-                ("jobs status", "--json"), ("merge", "out"), ("merge", "sources")}
+HELP_PENDING = {("validate", "dataset"), ("validate", "--json")}
 
 
 def _arguments(parser, path=()):

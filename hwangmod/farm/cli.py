@@ -19,8 +19,10 @@ def _add_render(sub) -> None:
     p.add_argument("job", help="jobs/*.toml")
     p.add_argument("--out", help="output dataset folder (overrides the job's)")
     p.add_argument("--scenes", type=int, help="number of scenes (overrides the job's)")
-    p.add_argument("--seed", type=int, help="job seed (overrides the job's)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--seed", type=int, help="job seed, 0 or more (overrides the job's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (logs, CI)")
+    p.add_argument("--force", action="store_true", help="render again the complete scenes that another job (seed, "
+                   "preset, settings, library versions) made; without it such a folder is refused, nothing changed")
     f = p.add_argument_group("farm (docs/farm.md)")
     f.add_argument("--shard", metavar="I/N|auto", help="render scenes k with k mod N == I; 'auto' reads Slurm / "
                    "Kubernetes / AWS Batch array variables")
@@ -45,17 +47,17 @@ def _add_jobs(sub) -> None:
     p = sub.add_parser("jobs", help="render job book-keeping")
     js = p.add_subparsers(dest="jobs_cmd", metavar="{status}", required=True)
     s = js.add_parser("status", help="scenes done / total, images/hour, ETA, failed scenes")
-    s.add_argument("job")
-    s.add_argument("--out")
-    s.add_argument("--scenes", type=int)
-    s.add_argument("--json", action="store_true")
+    s.add_argument("job", help="the job spec (jobs/*.toml) whose output to inspect")
+    s.add_argument("--out", help="output dataset folder (as given to render, overrides the job's)")
+    s.add_argument("--scenes", type=int, help="number of scenes (as given to render, overrides the job's)")
+    s.add_argument("--json", action="store_true", help="print the status as JSON")
     p.set_defaults(func=run_jobs)
 
 
 def _add_merge(sub) -> None:
     p = sub.add_parser("merge", help="merge datasets rendered into separate folders")
-    p.add_argument("out")
-    p.add_argument("sources", nargs="+", metavar="DIR")
+    p.add_argument("out", help="the merged dataset folder (created)")
+    p.add_argument("sources", nargs="+", metavar="DIR", help="dataset folders to merge, in order")
     p.add_argument("--link", action="store_true", help="hard-link files instead of copying")
     p.set_defaults(func=run_merge)
 
@@ -86,6 +88,8 @@ def run_render(args) -> int:
         print(f"finalized {summary.out}/{summary.split} from {summary.scenes_skipped} complete scenes")
         return 0
     progress = not args.no_progress
+    if args.force and args.executor != "inline":
+        raise HwangmodError("--force re-renders in this process: use it with --executor inline")
     ja = executors.JobArgs(args.job, args.out, args.scenes, args.seed, args.threads)
     if args.executor != "inline" and args.shard is not None:
         raise HwangmodError("--shard runs one shard in this process: use it with --executor inline")
@@ -107,7 +111,7 @@ def run_render(args) -> int:
     else:
         shard = resolve_shard(args.shard, args.shard_count)
         job = load_job(args.job, out=args.out, scenes=args.scenes, seed=args.seed, threads=args.threads)
-        summary = render_job(job, progress=progress,
+        summary = render_job(job, progress=progress, force=args.force,
                              shard=shard, max_scenes=args.max_scenes, finalize=False if args.no_finalize else "auto")
     print(summary.line())
     return 1 if summary.scenes_failed else 0
@@ -131,4 +135,8 @@ def run_merge(args) -> int:
     r = merge(args.out, args.sources, link=args.link)
     print(f"merged {r['sources']} datasets -> {r['output']}: "
           + ", ".join(f"{s} {n} scenes" for s, n in r["scenes"].items()))
+    if r["versions_differ"]:
+        print("hwangmod: warning: the merged scenes were made with different library versions, so the same job "
+              "would not give these bytes again: " + "; ".join(f"{k} {', '.join(v)}" for k, v in
+                                                               r["versions_differ"].items()), file=sys.stderr)
     return 0

@@ -140,6 +140,9 @@ def load_job(path, out=None, scenes=None, seed=None, threads=None) -> JobSpec:
         j["scenes"] = scenes
     if seed is not None:
         j["seed"] = seed
+    if not isinstance(j["seed"], int) or j["seed"] < 0:
+        raise SpecError(f"the seed must be a whole number 0 or more, got {j['seed']}"
+                        + (" (--seed)" if seed is not None else ""), path, None if seed is not None else "job.seed")
     if threads is not None:
         if threads < 0:
             raise SpecError(f"--threads must be 0 (all cores) or more, got {threads}")

@@ -19,6 +19,7 @@ from hwangmod.bop import jsonio, layout
 from hwangmod.bop.dataset import dataset_classes, read_min_visib_fract, require_same_models, shared_files
 from hwangmod.bop.writer import write_split_files
 from hwangmod.errors import HwangmodError
+from hwangmod.farm.bookkeeping import scene_made_with, versions_differ
 
 
 def _require_dataset(root: Path) -> None:
@@ -66,7 +67,7 @@ def merge(out, sources, link: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     for rel, src in shared_files(sources[0], camera=True).items():
         copy_atomic(src, out / rel)
-    manifest, counts = {}, {}
+    manifest, counts, made = {}, {}, []
     min_vf: dict[str, float] = {}
     for s in sources:
         dl = layout.DatasetLayout(s)
@@ -77,10 +78,12 @@ def merge(out, sources, link: bool = False) -> dict:
                 new = counts.get(split, 0)
                 counts[split] = new + 1
                 _copy_scene(dl.scene(split, sid).dir, out / split / layout.scene_name(new), link)
+                made.append(scene_made_with(dl.scene(split, sid).dir, split))
                 manifest.setdefault(split, {})[new] = {"source": str(s.resolve()), "scene_id": sid}
     merged = layout.DatasetLayout(out)
     obj_ids = dataset_classes(merged.root)  # a ClassMap: valid poses per class
     for split in counts:
         write_split_files(out, split, obj_ids, min_vf.get(split, 0.0))
     jsonio.save_json(merged.merge_manifest, manifest)
-    return {"output": str(out), "scenes": counts, "sources": len(sources)}
+    return {"output": str(out), "scenes": counts, "sources": len(sources),
+            "versions_differ": versions_differ(m for m in made if m)}

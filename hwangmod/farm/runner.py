@@ -41,13 +41,14 @@ from hwangmod.bop.dataset import load_classes, save_scene_tracks
 from hwangmod.bop.writer import View, finalize_split, write_scene
 from hwangmod.classes import ClassMap
 from hwangmod.errors import HwangmodError, SpecError
+from hwangmod.farm import bookkeeping as bk
+from hwangmod.farm.bookkeeping import STATE_DIR, state_dir  # noqa: F401  (their home; re-exported)
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.shards import shard_scenes
 from hwangmod.geometry import model_to_camera
 from hwangmod.scene.draws import stream_rng
 
 TMP_PREFIX = ".tmp-"
-STATE_DIR = ".hwangmod"
 RUNNING_DIR = "running"
 
 
@@ -59,6 +60,7 @@ class RenderSummary:
     scenes_done: int = 0
     scenes_skipped: int = 0
     scenes_failed: int = 0
+    scenes_elsewhere: int = 0  # claimed by another live process sharing the folder
     images: int = 0
     seconds: float = 0.0
     finalized: bool = False
@@ -71,15 +73,13 @@ class RenderSummary:
         s = (f"rendered {self.scenes_done} scenes ({self.images} images) in {self.seconds:.1f} s "
              f"({rate * 3600:.0f} images/h{', on ' + self.device if self.device else ''}), "
              f"skipped {self.scenes_skipped} complete")
+        if self.scenes_elsewhere:
+            s += f", {self.scenes_elsewhere} in progress in another process"
         if self.peak_rss_mib:
             s += f", peak memory {self.peak_rss_mib:.0f} MiB per process"
         if self.scenes_failed:
             s += f", {self.scenes_failed} FAILED (hwangmod jobs status shows why)"
         return s + f" -> {self.out}/{self.split}" + ("" if self.finalized else " (not finalized: scenes remain)")
-
-
-def state_dir(root, split: str) -> Path:
-    return Path(root) / STATE_DIR / split
 
 
 def marker_path(root, split: str, pid: int | None = None, host: str | None = None) -> Path:
@@ -100,10 +100,11 @@ class ProgressMarker:
     """Writes this process's progress marker (see the module docstring); ``close()`` removes it."""
 
     def __init__(self, root, split: str):
-        self.path = marker_path(root, split)
+        self.path, self.root, self.split = marker_path(root, split), root, split
         self.path.parent.mkdir(parents=True, exist_ok=True)
 
     def set(self, scene: int, stage: str, view: int | None = None) -> None:
+        bk.refresh_claim(self.root, self.split, scene)
         rec = {"scene": scene, "stage": stage, "view": view, "host": socket.gethostname(), "pid": os.getpid(),
                "time": time.time()}
         write_text_atomic(self.path, json.dumps(rec))
@@ -183,13 +184,16 @@ def complete_scenes(spec: JobSpec) -> set[int]:
 
 
 def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indices=None, renderer=None,
-               finalize="auto", shard=None, max_scenes=None) -> RenderSummary:
+               finalize="auto", shard=None, max_scenes=None, force=False) -> RenderSummary:
     """Render (the remaining scenes of) a job.
 
     ``shard=(I, N)`` renders scenes k with k mod N == I; ``scene_indices`` an explicit subset;
     ``max_scenes`` stops after that many newly rendered scenes (the local executor restarts processes so).
     ``finalize``: True always rebuilds the split files, False never, "auto" when every scene of the job is
     complete. A scene that fails is recorded (``hwangmod jobs status``) and the shard goes on.
+    A complete scene made with another job (seed, preset, settings, versions: ``bookkeeping.made_with``) is
+    a HwangmodError naming the difference, nothing changed; ``force`` renders those scenes again.
+    SIGINT / SIGTERM end the process (one line, exit 130 / 143), the scene in progress abandoned.
     """
     from hwangmod.scene.assets import load_assets
     from hwangmod.scene.sampler import sample_scene
@@ -205,34 +209,47 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
     indices = shard_scenes(j["scenes"], shard) if scene_indices is None else list(scene_indices)
     clean_stale_tmp(split_dir, indices)
     clean_stale_markers(root, split)
-    done = complete_scenes(spec)
-    todo = [k for k in indices if k not in done]
-    if max_scenes is not None:
-        todo = todo[:max_scenes]
-    summ = RenderSummary(str(root), split, len(indices), scenes_skipped=sum(k in done for k in indices))
+    done = complete_scenes(spec) & set(indices)
+    redo = set(bk.check_complete(spec, done, force))
+    todo = [k for k in indices if k not in done or k in redo]
+    summ = RenderSummary(str(root), split, len(indices), scenes_skipped=len(done - redo))
     t_start = time.perf_counter()
     if todo:
         if renderer is None:
             renderer = make_renderer(spec.render)
         bar = _progress(len(todo) * j["views"], progress)
         marker = ProgressMarker(root, split)
+        where = {"scene": None}
+        message = lambda: (f"interrupted{' in scene ' + str(where['scene']) if where['scene'] is not None else ''}; "
+                           f"{len(complete_scenes(spec))} complete scenes kept: run the same command again to resume")
         try:
-            for k in todo:
-                t0 = time.time()
-                try:
-                    _render_scene(k, spec, assets, renderer, split_dir, summ, sample_scene, marker)
-                except (KeyboardInterrupt, HwangmodError):
-                    raise
-                except Exception as exc:  # a scene-level crash: record it, go on with the shard
-                    _record_failure(root, split, k, exc)
-                    summ.scenes_failed += 1
-                    continue
-                summ.device = summ.device or getattr(renderer, "device", "")
-                _record_done(root, split, k, t0, j["views"], shard)
-                marker.set(k, "done")
-                summ.images += j["views"]
-                summ.scenes_done += 1
-                bar.update(j["views"])
+            with bk.exit_on_signal(message):
+                for k in todo:
+                    if max_scenes is not None and summ.scenes_done >= max_scenes:
+                        break
+                    if k not in redo and (split_dir / layout.scene_name(k)).is_dir():
+                        summ.scenes_skipped += 1  # another process finished it meanwhile
+                        continue
+                    if not bk.claim_scene(root, split, k):
+                        summ.scenes_elsewhere += 1
+                        continue
+                    where["scene"], t0 = k, time.time()
+                    try:
+                        _render_scene(k, spec, assets, renderer, split_dir, summ, sample_scene, marker, k in redo)
+                    except (KeyboardInterrupt, HwangmodError):
+                        raise
+                    except Exception as exc:  # a scene-level crash: record it, go on with the shard
+                        _record_failure(root, split, k, exc)
+                        summ.scenes_failed += 1
+                        continue
+                    finally:
+                        bk.release_claim(root, split, k)
+                    summ.device = summ.device or getattr(renderer, "device", "")
+                    _record_done(root, split, k, t0, j["views"], shard)
+                    marker.set(k, "done")
+                    summ.images += j["views"]
+                    summ.scenes_done += 1
+                    bar.update(j["views"])
         finally:
             marker.close()
         bar.close()
@@ -301,7 +318,7 @@ def make_renderer(render_cfg: dict):
     return BlenderRenderer(render_cfg)
 
 
-def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene, marker):
+def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene, marker, replace=False):
     marker.set(k, "sample")
     t = time.perf_counter()
     scene = sample_scene(spec.preset, spec.sampling(), assets, k)
@@ -339,14 +356,23 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
     tmp.mkdir()
     try:
         _write_scene(tmp, spec, scene, passes, assets)
+        dest = split_dir / layout.scene_name(k)
+        if replace and dest.is_dir():  # --force over a scene of another job: swap, then drop the old one
+            old = split_dir / f"{TMP_PREFIX}{layout.scene_name(k)}-{os.getpid()}-old"
+            os.replace(dest, old)
+            os.replace(tmp, dest)
+            shutil.rmtree(old, ignore_errors=True)
+            tmp = None
         try:
-            os.replace(tmp, split_dir / layout.scene_name(k))
+            if tmp is not None:
+                os.replace(tmp, dest)
         except OSError:
             if not (split_dir / layout.scene_name(k)).is_dir():
                 raise
             shutil.rmtree(tmp)  # another process finished the same scene first (identical content)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
     summ.stages["annotate+write"] += time.perf_counter() - t
 
@@ -399,7 +425,7 @@ def _write_scene(tmp: Path, spec: JobSpec, scene: dict, passes: list[dict], asse
     write_scene(tmp, j["split"], j["dataset"], scene["image"]["K"], spec.render["depth_scale"], views,
                 job_classes(spec).restrict(assets.models), spec.annotate["min_visib_fract"])
     sl = layout.SceneLayout(tmp, j["split"])
-    save_spec(sl.scene_spec, scene)
+    save_spec(sl.scene_spec, {**scene, bk.MADE_WITH: bk.made_with(spec)})
     if scene.get("sequence"):
         save_scene_tracks(sl, scene["sequence"]["trajectory"], range(len(views)), [f["obj_id"] for f in scene["fruits"]])
 
