@@ -36,16 +36,18 @@ def mm(a, b) -> np.ndarray:
     if a.ndim == 1 and b.ndim == 1:
         return dot(a, b)
     if b.ndim == 1:  # (..., n, k) @ (k,) -> (..., n)
-        terms = [a[..., k] * b[k] for k in range(b.shape[0])]
+        n, term = b.shape[0], lambda k: (a[..., k], b[k])
     elif a.ndim == 1:  # (k,) @ (..., k, m) -> (..., m)
-        terms = [a[k] * b[..., k, :] for k in range(a.shape[0])]
+        n, term = a.shape[0], lambda k: (a[k], b[..., k, :])
     else:
         if a.shape[-1] != b.shape[-2]:
             raise ValueError(f"mm: shapes {a.shape} and {b.shape} do not align")
-        terms = [a[..., :, k, None] * b[..., None, k, :] for k in range(a.shape[-1])]
-    s = terms[0].copy()
-    for t in terms[1:]:
-        s += t
+        n, term = a.shape[-1], lambda k: (a[..., :, k, None], b[..., None, k, :])
+    s = np.multiply(*term(0))
+    tmp = np.empty_like(s)
+    for k in range(1, n):  # one rounded product, then one rounded sum, per k: the same bits everywhere
+        np.multiply(*term(k), out=tmp)
+        s += tmp
     return s
 
 
