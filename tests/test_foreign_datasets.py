@@ -296,3 +296,22 @@ def test_multi_camera_split_with_per_image_cam_k(tmp_path, capsys):
     note = [line for line in lines if line.startswith("note") and "camera.json" in line]
     assert len(note) == 1 and "6 images use 3 different cam_K, 4 of them not camera.json's" in note[0]
     assert validate_dataset(root).images_checked == 6
+
+
+def test_blenderproc_without_mask_info_coco(bp, capsys):
+    """write_bop(calc_mask_info_coco=False): rgb, depth and the two JSON files only."""
+    for chunk in ("000000", "000001"):
+        d = bp / "train_pbr" / chunk
+        for name in ("mask", "mask_visib"):
+            shutil.rmtree(d / name)
+        (d / "scene_gt_info.json").unlink()
+        (d / "scene_gt_coco.json").unlink()
+    rc, lines = _lines(capsys, "validate", str(bp))
+    assert rc == 0 and not any(line.startswith(("error", "warning")) for line in lines), lines
+    assert any("scene_gt_info.json is absent in 2 of 2 scenes" in line for line in lines)
+    rep = validate_dataset(bp)
+    assert rep.images_checked == 6 and rep.images_decoded == 6
+    assert rep.instances_checked == 0  # nothing per instance can be judged without masks or gt_info
+    (bp / "train_pbr/000000/depth/000001.png").unlink()  # the files that remain are still required
+    rep = validate_dataset(bp)
+    assert [f.file for f in rep.findings if f.severity == "error"] == ["train_pbr/000000/depth/000001.png"]

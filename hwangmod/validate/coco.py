@@ -99,7 +99,8 @@ def check_coco_image(sc: SceneContext, im_id: int, anns: list, expected: list[In
         sink.error(f, f"image {im_id}: {len(anns)} annotations but {len(expected)} instances have a non-empty mask_visib")
         return
     for a, inst in zip(anns, expected):
-        V, obj_id, vf = inst.visib, inst.gt["obj_id"], inst.info["visib_fract"]
+        V, obj_id = inst.visib, inst.gt["obj_id"]
+        vf = inst.info["visib_fract"] if inst.info is not None else None
         w = f"image {im_id} annotation {a.get('id')} (gt {inst.gt_id})"
         if a.get("category_id") != obj_id:
             sink.error(f, f"{w}: category_id {a.get('category_id')} but {gt_name} has obj_id {obj_id}")
@@ -117,7 +118,7 @@ def check_coco_image(sc: SceneContext, im_id: int, anns: list, expected: list[In
         bbox = coco_box(inst.mask)
         if a.get("bbox") != bbox:
             sink.error(f, f"{w}: bbox {a.get('bbox')} but the mask gives {bbox} (COCO w = xmax - xmin + 1)")
-        if bool(a.get("ignore")) != (vf < TOOLKIT_IGNORE_VISIB):
+        if vf is not None and bool(a.get("ignore")) != (vf < TOOLKIT_IGNORE_VISIB):
             sink.error(f, f"{w}: ignore is {a.get('ignore')} but visib_fract is {vf:.3f}")
 
 

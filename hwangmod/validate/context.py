@@ -76,7 +76,8 @@ class SceneContext:
         return self.data.gt
 
     @property
-    def info(self) -> dict[int, list[dict]]:
+    def info(self) -> dict[int, list[dict]] | None:
+        """scene_gt_info by image; None when another tool's scene has none (the checks needing it skip)."""
         return self.data.gt_info
 
 
@@ -103,7 +104,7 @@ class ImageContext:
 class Instance:
     gt_id: int
     gt: dict  # scene_gt record: obj_id, cam_R_m2c, cam_t_m2c (mm)
-    info: dict  # scene_gt_info record
+    info: dict | None  # scene_gt_info record (None: the scene has no scene_gt_info, another tool's dataset)
     mask: np.ndarray  # (H, W) bool, amodal silhouette in the image
     visib: np.ndarray  # (H, W) bool, visible part
     box: tuple | None  # of ``mask``

@@ -3,7 +3,7 @@ and summary warnings of a run, one finding per kind and split (never one per ima
 
 Per split, from the scenes' tallies (:meth:`hwangmod.validate.report.Sink.tally`):
 
-* ``absent_depth`` / ``absent_masks`` / ``absent_coco`` — optional files a scene lacks (other tools'
+* ``absent_gt_info`` / ``absent_depth`` / ``absent_masks`` / ``absent_coco`` — optional files a scene lacks (other tools'
   datasets only; in hwangmod's they are errors or, for COCO, a warning) and the checks skipped;
 * ``chunk_scenes`` — scene folders that are chunks of several physical scenes (BlenderProc);
 * ``shared_visib`` — pixels two instances' mask_visib share within the toolkit's depth-test delta;
@@ -48,6 +48,11 @@ def split_notes(root, split: str, tallies: dict, visib: dict, exact: bool, sink:
     def count(key):
         return tallies.get(key, [0, 0, ""])
 
+    n = count("absent_gt_info")[0]
+    if n:
+        sink.note(where, f"{layout.SCENE_GT_INFO} is absent in {n} of {n_scenes} scenes (optional): the gt_info "
+                  f"rules, the COCO ignore flag, the behind-the-camera rule and those scenes' test targets are "
+                  f"skipped there; masks and depth are still checked against the models")
     n = count("absent_depth")[0]
     if n:
         sink.note(where, f"{D}/ is absent in {n} of {n_scenes} scenes (optional): px_count_valid, the depth "

@@ -177,7 +177,8 @@ def _instance(ic: ImageContext, gt_id: int) -> Instance | None:
     bm, bv = boxes.mask_bbox(m8), boxes.mask_bbox(v8)
     _check_values(m8, bm, mpath, sink)
     _check_values(v8, bv, vpath, sink)
-    return Instance(gt_id, ic.scene.gt[im_id][gt_id], ic.scene.info[im_id][gt_id], m8 > 0, v8 > 0, bm, bv, mpath, vpath)
+    info = ic.scene.info[im_id][gt_id] if ic.scene.info is not None else None
+    return Instance(gt_id, ic.scene.gt[im_id][gt_id], info, m8 > 0, v8 > 0, bm, bv, mpath, vpath)
 
 
 def check_image(sc: SceneContext, im_id: int) -> tuple[int, list[Instance] | None]:
@@ -189,7 +190,7 @@ def check_image(sc: SceneContext, im_id: int) -> tuple[int, list[Instance] | Non
     if not sc.has_masks:  # another tool's dataset without masks: gt_info against the models themselves
         from hwangmod.validate.nomask import check_image_without_masks
 
-        return check_image_without_masks(ic), None
+        return (check_image_without_masks(ic) if sc.info is not None else 0), None
     insts = [_instance(ic, g) for g in range(len(sc.gt[im_id]))]
     loaded = [i for i in insts if i is not None]
     rasters = {}
@@ -203,10 +204,11 @@ def check_image(sc: SceneContext, im_id: int) -> tuple[int, list[Instance] | Non
     for inst in loaded:
         mr = rasters.get(inst.gt_id)
         border = None if mr is None else amodal.check_amodal(ic, inst, mr)
-        check_gt_info(ic, inst, border)
+        if inst.info is not None:
+            check_gt_info(ic, inst, border)
         if mr is None:
             continue
-        if inst.info["visib_fract"] > 0:
+        if (inst.info["visib_fract"] > 0) if inst.info is not None else inst.box_visib is not None:
             check_projection(ic, inst)
         if ic.depth_raw is None:
             continue

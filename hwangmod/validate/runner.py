@@ -50,8 +50,8 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
     """:func:`check_scene`, the scene's {cam_K tuple: images} for the split-level camera check and the
     number of images fully decoded."""
     sink = Sink(ctx.root)
-    try:
-        data = load_scene(sl, check_rotation=False)
+    try:  # scene_gt_info is optional in another tool's dataset (BlenderProc without calc_mask_info_coco)
+        data = load_scene(sl, gt_info=ctx.exact or sl.scene_gt_info.exists(), check_rotation=False)
     except FormatError as exc:
         sink.format_error(exc)
         return SceneResult(sink.items, 0, 0, 0, {}, False), {}, 0
@@ -59,6 +59,8 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
     sc.im_ids = scene_json.check_json_ids(sc)
     scene_json.check_geometry(sc)
     complete = files.check_files(sc)
+    if sc.info is None:
+        sink.tally("absent_gt_info")
     if not sc.has_depth:
         sink.tally("absent_depth")
     if not sc.has_masks:
@@ -83,8 +85,9 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
     if coco_doc is not None:
         coco.check_coco_images(sc, coco_doc)
     split.check_valid_poses(sc)
-    visib = {i: [(g["obj_id"], gi["visib_fract"]) for g, gi in zip(sc.gt[i], sc.info[i])] for i in sc.im_ids}
-    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, True, sink.tallies)
+    visib = {} if sc.info is None else {i: [(g["obj_id"], gi["visib_fract"]) for g, gi in zip(sc.gt[i], sc.info[i])]
+                                        for i in sc.im_ids}
+    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, sc.info is not None, sink.tallies)
     return res, scene_json.camera_matrices(sc), len(decode_ids)
 
 
@@ -190,7 +193,7 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
     for split_name in splits:
         ctx = RunContext(root, camera, classes, models, sample, depth_tol, load_min_visib_fract(dl, split_name),
                          exact)
-        visib, cams, found, tallies = {}, {}, [], {}
+        visib, cams, found, tallies, no_info = {}, {}, [], {}, set()
         sids = dl.scene_ids(split_name)
         plan = decode_plan(sids, -1 if deep else decode_sample)
         for _, sid, (res, k, n_dec) in _map([(split_name, s, plan.get(s, 0)) for s in sids], ctx, workers, progress):
@@ -204,12 +207,14 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
             report.instances_checked += res.instances_checked
             if res.ok:
                 visib[sid] = res.visib
+            elif "absent_gt_info" in res.tallies:
+                no_info.add(sid)
             merge_tallies(tallies, res.tallies)
         sink.items.extend(_merge_camera_warning(found, split_name, camera, cams, sink, exact))
         notes.split_notes(root, split_name, tallies, visib, exact, sink)
         split.check_split_level(root, split_name, visib, ctx, sink)
         if split_name.startswith("test"):
-            split.check_targets(root, split_name, visib, sink)
+            split.check_targets(root, split_name, visib, sink, skip=no_info)
     report.findings = sorted(set(sink.items))
     report.seconds = time.perf_counter() - t0
     return report

@@ -23,7 +23,8 @@ CAM_K_DIFFERS = f"cam_K differs from {layout.CAMERA_JSON}"  # per-image warning 
 def check_json_ids(sc: SceneContext) -> list[int]:
     """Ids missing from or extra in scene_camera / scene_gt_info; returns the images all three agree on
     (same id, as many gt_info entries as gt entries)."""
-    sl, sink, cams, sgt, info = sc.sl, sc.sink, sc.cams, sc.gt, sc.info
+    sl, sink, cams, sgt = sc.sl, sc.sink, sc.cams, sc.gt
+    info = sc.info if sc.info is not None else {i: sgt[i] for i in sgt}  # no gt_info: nothing to compare
     gt_name = sl.scene_gt.name
     ids_g = set(sgt)
     for path, ids in ((sl.scene_camera, set(cams)), (sl.scene_gt_info, set(info))):
@@ -84,7 +85,7 @@ def _check_poses(sc: SceneContext, im_id: int) -> None:
         r = g.get("ripeness", 0.0)  # hwangmod's extra key (the toolkit ignores it)
         if isinstance(r, bool) or not isinstance(r, (int, float)) or not 0.0 <= r <= 1.0:
             sink.error(f, f"{w}: ripeness {r!r} is not a number in 0..1")
-        if sc.info[im_id][gt_id]["visib_fract"] <= 0:
+        if sc.info is None or sc.info[im_id][gt_id]["visib_fract"] <= 0:
             continue  # a hidden object may be anywhere, even behind the camera (all objects are listed)
         if t[2] <= 0:
             sink.error(f, f"{w}: cam_t_m2c z = {t[2]:.3f} mm, behind the camera although visible")

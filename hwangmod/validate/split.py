@@ -171,9 +171,10 @@ def check_split_level(root: Path, split: str, visib: dict, ctx: RunContext, sink
                 sink.error(sp, f"entry {k!r} disagrees with the scenes' gt_info")
 
 
-def check_targets(root: Path, split: str, visib: dict, sink: Sink) -> None:
+def check_targets(root: Path, split: str, visib: dict, sink: Sink, skip=()) -> None:
     """test_targets_bop19 (required for a test split, as a warning): inst_count per (scene, image, obj);
-    test_targets_bop24 (optional): the images with at least one target, among the images it lists' scenes."""
+    test_targets_bop24 (optional): the images with at least one target, among the images it lists' scenes.
+    Targets of the scenes ``skip`` (no scene_gt_info to judge them by) are not checked."""
     dl = layout.DatasetLayout(root)
     path = dl.targets("bop19")
     if not path.exists():
@@ -185,7 +186,7 @@ def check_targets(root: Path, split: str, visib: dict, sink: Sink) -> None:
         sink.format_error(exc)
         return
     want = expected_targets(visib)
-    got = {(t["scene_id"], t["im_id"], t["obj_id"]): t["inst_count"] for t in tg}
+    got = {(t["scene_id"], t["im_id"], t["obj_id"]): t["inst_count"] for t in tg if t["scene_id"] not in skip}
     listed_images = {k[:2] for k in got}
     for k, n in sorted(got.items()):
         if want.get(k) != n:
@@ -199,7 +200,7 @@ def check_targets(root: Path, split: str, visib: dict, sink: Sink) -> None:
         return
     try:
         t24 = jsonio.load_json(p24)
-        got24 = {(int(t["scene_id"]), int(t["im_id"])) for t in t24}
+        got24 = {(int(t["scene_id"]), int(t["im_id"])) for t in t24 if int(t["scene_id"]) not in skip}
     except FormatError as exc:
         sink.format_error(exc)
         return
