@@ -315,3 +315,24 @@ def test_blenderproc_without_mask_info_coco(bp, capsys):
     (bp / "train_pbr/000000/depth/000001.png").unlink()  # the files that remain are still required
     rep = validate_dataset(bp)
     assert [f.file for f in rep.findings if f.severity == "error"] == ["train_pbr/000000/depth/000001.png"]
+
+
+@pytest.mark.parametrize("kind", ["rgba", "gray", "16bit", "gray_jpeg"])
+def test_rgb_format_is_checked_against_its_folder(lmo, bp, kind):
+    import cv2
+
+    if kind == "gray_jpeg":
+        p = bp / "train_pbr/000000/rgb/000001.jpg"
+        cv2.imwrite(str(p), cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))
+        root, want = bp, "got 8-bit with 1 channel(s)"
+    else:
+        p = next((lmo / "test/000002/rgb").glob("*.png"))
+        im = cv2.imread(str(p))
+        im = {"rgba": cv2.cvtColor(im, cv2.COLOR_BGR2BGRA), "gray": cv2.cvtColor(im, cv2.COLOR_BGR2GRAY),
+              "16bit": im.astype(np.uint16) * 257}[kind]
+        cv2.imwrite(str(p), im)
+        root = lmo
+        want = {"rgba": "got 8-bit with 4 channel(s)", "gray": "got 8-bit with 1 channel(s)",
+                "16bit": "got 16-bit with 3 channel(s)"}[kind]
+    errs = [f for f in validate_dataset(root).findings if f.severity == "error"]
+    assert [(f.file, f.message.split("got ")[-1]) for f in errs] == [(str(p.relative_to(root)), want.split("got ")[-1])]

@@ -39,6 +39,7 @@ JPEG_SOI, JPEG_EOI = b"\xff\xd8", b"\xff\xd9"
 PNG_CHANNELS = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}  # colour type -> samples per pixel
 ADAM7 = ((0, 0, 8, 8), (4, 0, 8, 8), (0, 4, 4, 8), (2, 0, 4, 4), (0, 2, 2, 4), (1, 0, 2, 2), (0, 1, 1, 2))
 TAIL_BYTES = 64  # how much of a file's end the cheap check reads
+HEAD_BYTES = 65536  # how much of a file's start the format check searches for a JPEG's SOF segment
 
 
 def _png_rows(w: int, h: int, bits: int, interlace: int) -> list[tuple[int, int]]:
@@ -138,13 +139,41 @@ def tail_problem(path: Path) -> str | None:
     return None  # not PNG/JPEG: the header check reports it
 
 
+def sample_format(head: bytes) -> tuple[int, int] | None:
+    """(bits per sample, channels) of a PNG (IHDR; a palette counts as 3 channels, as decoders expand it)
+    or a JPEG (its SOF segment, searched in ``head``); None when neither is found in ``head``."""
+    if head[:8] == PNG_SIG and len(head) >= 26 and head[12:16] == b"IHDR":
+        colour = head[25]
+        return head[24], 3 if colour == 3 else PNG_CHANNELS.get(colour, 0)
+    if head[:2] != JPEG_SOI:
+        return None
+    pos = 2
+    while pos + 10 <= len(head) and head[pos] == 0xFF:
+        marker = head[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # a start-of-frame segment
+            return head[pos + 4], head[pos + 9]
+        pos += 2 + int.from_bytes(head[pos + 2 : pos + 4], "big")
+    return None
+
+
 def check_rgb_tail(sc: SceneContext, im_id: int) -> None:
     """The rgb file of one image ends as a complete PNG / JPEG (depth and masks are decoded by the pixel
-    checks, and OpenCV rejects every truncated PNG)."""
+    checks, and OpenCV rejects every truncated PNG) and holds 8-bit, 3-channel samples (its header:
+    PNG IHDR, JPEG SOF; the depth and mask formats are checked when they are decoded)."""
     p = sc.sl.find_rgb(im_id)
     problem = tail_problem(p)
     if problem:
         sc.sink.file_error(p, problem)
+    try:
+        with open(p, "rb") as fh:
+            fmt = sample_format(fh.read(HEAD_BYTES))
+    except OSError:
+        return  # reported by the tail check
+    if fmt is not None and fmt != (8, 3):
+        sc.sink.error(p, f"{RGB} image must be 8-bit with 3 channels, got {fmt[0]}-bit with {fmt[1]} channel(s)")
 
 
 def check_decode(sc: SceneContext, im_id: int) -> None:
