@@ -224,7 +224,7 @@ def test_classes_json_naming_some_obj_ids(bp, tmp_path):
 def test_export_yolo_of_lmo_uses_nearest_rotations(fixtures, tmp_path, capsys):
     assert main(["export", "yolo", str(fixtures[1]), str(tmp_path / "y"), "--val", "0"]) == 0
     err = capsys.readouterr().err
-    assert "the nearest rotation was used" in err
+    assert "replaced by their nearest rotation (off a rotation by up to" in err
     assert len(list((tmp_path / "y/labels/train").glob("*.txt"))) == 4
     with pytest.raises(HwangmodError, match="needs the dataset's masks"):
         from hwangmod.export.coco import export_coco

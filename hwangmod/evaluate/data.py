@@ -86,8 +86,8 @@ def load_split(root, split: str) -> SplitGT:
     tg = jsonio.load_targets(tp) if split.startswith("test") and tp.exists() else targets.targets_bop19(scenes)
     notes = []
     if fixed:
-        notes.append(f"{fixed} ground-truth cam_R_m2c are rotations only to within {worst:.3g} (rounded values of "
-                     f"another tool): the nearest rotation was used (tolerance {NEAR_TOL:g})")
+        notes.append(f"{fixed} ground-truth cam_R_m2c were replaced by their nearest rotation (rounded values of "
+                     f"another tool, off a rotation by up to {worst:.3g}; accepted up to {NEAR_TOL:g})")
     return SplitGT(root, split, images, tg, load_models(root), cam["width"], cam["height"],
                    bop_dataset.dataset_classes(root), notes, has_depth)
 

@@ -163,8 +163,8 @@ class Source:
 
             n = sum(v[0] for v in self.fixes.values())
             worst = max(v[1] for v in self.fixes.values())
-            warnings.warn(f"{n} cam_R_m2c in {len(self.fixes)} scenes are rotations only to within "
-                          f"{worst:.3g}: the nearest rotation was used", stacklevel=2)
+            warnings.warn(f"{n} cam_R_m2c in {len(self.fixes)} scenes were replaced by their nearest rotation "
+                          f"(off a rotation by up to {worst:.3g})", stacklevel=2)
 
     def images(self, split: str, scene_id: int) -> list[ImageRecord]:
         """The scene's images whose rgb file is whole (:meth:`rgb_problem`); the others are skipped, counted
