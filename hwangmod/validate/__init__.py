@@ -13,10 +13,16 @@ Modules, in check order:
 * :mod:`~hwangmod.validate.scene_json` — JSON ids, camera and pose geometry, static world;
 * :mod:`~hwangmod.validate.files` — every implied file exists, no stray files, image files complete;
 * :mod:`~hwangmod.validate.pixels` — image sizes and types, masks, gt_info, projection, depth;
+* :mod:`~hwangmod.validate.nomask` — gt_info against the models where a dataset ships no masks;
 * :mod:`~hwangmod.validate.coco` — scene_gt_coco against mask_visib;
 * :mod:`~hwangmod.validate.split` — valid poses, the split summary, test targets (rebuilt independently
   of the writer), root and split folder contents;
+* :mod:`~hwangmod.validate.notes` — one note / warning per kind and split: what was skipped, what the
+  tolerant rules for other tools' datasets let pass;
 * :mod:`~hwangmod.validate.runner` — :func:`validate_dataset` and the worker pool;
+
+hwangmod's own datasets (:mod:`hwangmod.bop.provenance`) are held to its exact rules; other tools'
+datasets to the BOP format's and its toolkit's (docs/validate.md has the table).
 * :mod:`~hwangmod.validate.cli` — ``add_parser(sub)`` / ``run(args)``.
 
 Exit codes of the command: 0 clean (no errors), 1 errors found, 2 the command could not run.
