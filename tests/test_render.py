@@ -115,8 +115,20 @@ def _xywh(mask):
     return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min()), int(ys.max() - ys.min())]
 
 
+def _label_bytes(p):
+    """A label file's bytes; scene_spec.json without its made_with record (the job's settings: a job that
+    only changes the RGB, e.g. its pixel filter, records so there by design)."""
+    if p.name == "scene_spec.json":
+        import json
+
+        d = json.loads(p.read_text())
+        d.pop("made_with", None)
+        return json.dumps(d, sort_keys=True).encode()
+    return p.read_bytes()
+
+
 def _scene_files(root):
-    return {p.relative_to(root): p.read_bytes() for p in sorted(root.rglob("*"))
+    return {p.relative_to(root): _label_bytes(p) for p in sorted(root.rglob("*"))
             if p.is_file() and ".hwangmod" not in p.parts and (p.suffix == ".json" or p.parent.name in ("mask", "mask_visib", "depth") or p.suffix == ".txt")}
 
 

@@ -162,3 +162,34 @@ def test_merge_warns_when_scenes_were_made_with_different_versions(tmp_path, cap
     assert main(["merge", str(tmp_path / "m2"), str(tmp_path / "out-a"), str(tmp_path / "out-b")]) == 0
     err = capsys.readouterr().err
     assert "different library versions" in err and "numpy 1.26.0, " in err
+
+
+def test_other_signals_during_a_render_do_not_end_it(tmp_path):
+    """The interrupt watcher acts on SIGINT/SIGTERM only: a SIGCHLD (asyncio, dask install handlers for it)
+    or SIGUSR1 with a Python handler reaches its handler and the render goes on."""
+    import signal
+
+    seen = []
+    old = signal.signal(signal.SIGUSR1, lambda *_: seen.append(1))
+    try:
+        job = _job(tmp_path, scenes=2)
+
+        class Poke:  # a renderer wrapper that signals this process in the middle of a scene
+            def __init__(self, inner):
+                self.inner = inner
+
+            def build(self, *a):
+                return self.inner.build(*a)
+
+            def render_view(self, view):
+                os.kill(os.getpid(), signal.SIGUSR1)
+                time.sleep(0.05)
+                return self.inner.render_view(view)
+
+        from hwangmod.farm.runner import make_renderer
+
+        spec = load_job(job)
+        s = render_job(spec, progress=False, renderer=Poke(make_renderer(spec.render)))
+        assert s.scenes_done == 2 and len(seen) == 2
+    finally:
+        signal.signal(signal.SIGUSR1, old)

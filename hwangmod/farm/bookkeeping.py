@@ -32,6 +32,7 @@ import time
 from importlib import metadata
 from pathlib import Path
 
+from hwangmod import effects
 from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import layout
 from hwangmod.errors import HwangmodError
@@ -76,7 +77,7 @@ def made_with(spec) -> dict:
         "sampling": {"views": s.views, "width": s.width, "height": s.height,
                      "K": [[float(x) for x in row] for row in s.K], "sequence": s.sequence},
         "render": json.loads(json.dumps(render, default=str)),
-        "effects": json.loads(json.dumps(spec.effects or {}, default=str)),
+        "effects": json.loads(json.dumps(spec.effects, default=str)) if effects.enabled(spec.effects) else None,
         "depth_noise": dict(spec.depth_noise),
         "annotate": dict(spec.annotate),
         "models": _digest(info.read_text()) if info.exists() else None,
@@ -226,18 +227,25 @@ class exit_on_signal:
         return self
 
     def _watch(self):
-        try:
-            b = os.read(self._r, 1)
-        except OSError:
-            b = b""
-        if not b or not self._active:
-            os.close(self._r)
-            return
+        while True:
+            try:
+                b = os.read(self._r, 1)
+            except OSError:
+                b = b""
+            if not b or not self._active:
+                os.close(self._r)
+                return
+            if b[0] in (signal.SIGINT, signal.SIGTERM):
+                break
+            if self._old_fd >= 0:  # another signal (asyncio's SIGCHLD, say): hand it to the previous fd
+                try:
+                    os.write(self._old_fd, b)
+                except OSError:
+                    pass
         sig = b[0]
-        name = signal.Signals(sig).name if sig in signal.Signals._value2member_map_ else str(sig)
         try:
             sys.stdout.flush()
-            sys.stderr.write(f"\nhwangmod: {name}: {self.message()}\n")
+            sys.stderr.write(f"\nhwangmod: {signal.Signals(sig).name}: {self.message()}\n")
             sys.stderr.flush()
         finally:
             os._exit(128 + sig)
