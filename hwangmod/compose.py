@@ -82,7 +82,7 @@ def mix(out, sources, total: int, split: str = "train", seed: int = 0) -> dict:
         raise HwangmodError(f"split {split} exists in the output and is not empty", out / split)
     _copy_root_files(parsed[0][0], out)
     dl_out = layout.DatasetLayout(out)
-    manifest, obj_ids = {}, dataset_classes(out)  # a ClassMap: valid poses per class
+    manifest, obj_ids = {}, dataset_classes(parsed[0][0])  # the sources' ClassMap (out is empty yet)
     cam = jsonio.load_camera(dl_out.camera)
     for start in range(0, len(chosen), SCENE_MAX):
         new_sid = start // SCENE_MAX
@@ -152,7 +152,7 @@ def split_dataset(root, split: str, parts: dict[str, float], out=None, seed: int
     copy = os.link if link else shutil.copy2
     manifest, k = {}, 0
     dl_out = layout.DatasetLayout(out)
-    obj_ids = dataset_classes(out)
+    obj_ids = dataset_classes(root)  # the source's class map: out may hold no stamped split yet
     for (name, _), n in zip(parts.items(), counts):
         mine = sorted(sids[i] for i in perm[k:k + n])
         k += n

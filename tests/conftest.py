@@ -40,3 +40,15 @@ adaptive_threshold = 0.0
 {extra}
 """)
     return p
+
+
+def label_bytes(p):
+    """A label file's bytes; scene_spec.json without its made_with record (the job's settings: a job that
+    only changes the RGB, e.g. its samples or pixel filter, records so there by design)."""
+    if p.name == "scene_spec.json":
+        import json
+
+        d = json.loads(p.read_text())
+        d.pop("made_with", None)
+        return json.dumps(d, sort_keys=True).encode()
+    return p.read_bytes()

@@ -8,7 +8,7 @@ import pytest
 import trimesh
 from pycocotools import mask as cocomask
 
-from conftest import needs_bpy, write_job
+from conftest import label_bytes, needs_bpy, write_job
 from hwangmod.bop import images, jsonio, layout, valid_poses
 from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.cli import main
@@ -115,20 +115,8 @@ def _xywh(mask):
     return [int(xs.min()), int(ys.min()), int(xs.max() - xs.min()), int(ys.max() - ys.min())]
 
 
-def _label_bytes(p):
-    """A label file's bytes; scene_spec.json without its made_with record (the job's settings: a job that
-    only changes the RGB, e.g. its pixel filter, records so there by design)."""
-    if p.name == "scene_spec.json":
-        import json
-
-        d = json.loads(p.read_text())
-        d.pop("made_with", None)
-        return json.dumps(d, sort_keys=True).encode()
-    return p.read_bytes()
-
-
 def _scene_files(root):
-    return {p.relative_to(root): _label_bytes(p) for p in sorted(root.rglob("*"))
+    return {p.relative_to(root): label_bytes(p) for p in sorted(root.rglob("*"))
             if p.is_file() and ".hwangmod" not in p.parts and (p.suffix == ".json" or p.parent.name in ("mask", "mask_visib", "depth") or p.suffix == ".txt")}
 
 

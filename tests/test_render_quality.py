@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import REPO, needs_bpy, write_job
+from conftest import REPO, label_bytes, needs_bpy, write_job
 from hwangmod.bop import layout
 from hwangmod.cli import main
 from hwangmod.farm.job import QUALITY_DEFAULTS, load_job
@@ -150,6 +150,6 @@ def test_labels_are_bit_identical_across_quality_settings(tmp_path):
         assert files == sorted(p.relative_to(outs[0]) for p in outs[0].rglob("*") if p.is_file() and p.parts[-2] != "rgb")
         assert len(files) > 10
         for f in files:  # masks, depth, scene_gt*, scene_camera, the SceneSpec
-            assert (root / f).read_bytes() == (outs[0] / f).read_bytes(), f
+            assert label_bytes(root / f) == label_bytes(outs[0] / f), f
         rgbs.append(sorted((root / "rgb").iterdir())[0].read_bytes())
     assert len(set(rgbs)) == len(rgbs)
