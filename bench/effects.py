@@ -1,4 +1,4 @@
-"""Benchmark: camera effects (hwangmod/effects.py) per 640x480 image, each effect alone and all together.
+"""Benchmark: camera effects (hwangmod/sensor/effects.py) per 640x480 image, each effect alone and all together.
 
 Input: view 0 of scene 0 of a volume-preset sequence job (approach trajectory, 4 frames) rendered once,
 untimed, with the bpy-free raster engine (its rgb_linear, planar depth and the frame's camera motion), so
@@ -24,13 +24,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report, spread  # noqa: E402
-from hwangmod import effects as fx  # noqa: E402
 from hwangmod.farm.job import load_job  # noqa: E402
 from hwangmod.farm.runner import job_obj_ids  # noqa: E402
 from hwangmod.render.exr import linear_to_srgb8  # noqa: E402
 from hwangmod.render.raster_engine import RasterEngine  # noqa: E402
 from hwangmod.scene.assets import load_assets  # noqa: E402
 from hwangmod.scene.sampler import sample_scene  # noqa: E402
+from hwangmod.sensor import effects as fx  # noqa: E402
 
 JOB = """[job]
 scenes = 1

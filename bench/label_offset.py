@@ -73,7 +73,7 @@ def offset(eng, axis: str, K, halvings: int = 16) -> tuple[float, float]:
 
 
 def main():
-    from hwangmod.geometry import intrinsics
+    from hwangmod.core.geometry import intrinsics
 
     K = intrinsics(100.0, 100.0, (W - 1) / 2, (H - 1) / 2)
     rows = []

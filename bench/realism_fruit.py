@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hwangmod.geometry import intrinsics, look_at  # noqa: E402
+from hwangmod.core.geometry import intrinsics, look_at  # noqa: E402
 from hwangmod.scene.assets import load_assets  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

@@ -76,7 +76,7 @@ from pathlib import Path
 from hwangmod.bop.layout import DatasetLayout
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import job_obj_ids
-from hwangmod.geometry import M_PER_MM, blender_matrix_world
+from hwangmod.core.geometry import M_PER_MM, blender_matrix_world
 from hwangmod.render.blender import BlenderRenderer
 from hwangmod.scene.assets import load_assets
 from hwangmod.scene.spec import load_spec

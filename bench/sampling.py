@@ -1,4 +1,4 @@
-"""Benchmark: scene sampling (``sample_scene``) per preset, the stage that hwangmod/exact.py's
+"""Benchmark: scene sampling (``sample_scene``) per preset, the stage that hwangmod/core/exact.py's
 machine-independent arithmetic runs in. 640x480 job (the default camera), scenes 0..--scenes-1 per run,
 one warm-up scene untimed; every figure is seconds per scene, min / median / max over ``--runs`` runs.
 Run: .venv/bin/python bench/sampling.py [--runs 3] [--scenes 4]

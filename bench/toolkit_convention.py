@@ -74,7 +74,7 @@ def toolkit_gt_info(K, W, H, vc, faces, depth_mm, shift: float):
     15 mm, distances with the unshifted K), with the render's principal point moved by ``shift``."""
     from hwangmod.annotate.masks import amodal_canvas
     from hwangmod.bop.gt_info import visib_mask_depth_test
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
 
     Kr = shifted(K, shift)
     canvas, _pad = amodal_canvas(Kr, W, H, vc, faces)
@@ -94,9 +94,9 @@ def measure(root: Path, split: str = "test", seed: int = 0) -> dict:
     from hwangmod.bop import dataset as bop_dataset
     from hwangmod.bop import layout
     from hwangmod.bop.images import load_depth, load_mask
+    from hwangmod.core.geometry import transform
     from hwangmod.evaluate.data import load_split
     from hwangmod.evaluate.poses import vsd_pair
-    from hwangmod.geometry import transform
 
     dl = layout.DatasetLayout(root)
     _, meshes = bop_dataset.load_models(dl.models_dir())

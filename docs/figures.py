@@ -50,9 +50,9 @@ def render_example(root: Path):
 
 def mesh_thumbnails():
     from hwangmod.bop.ply import read_ply_strict
-    from hwangmod.geometry import intrinsics, look_at
+    from hwangmod.core.geometry import intrinsics, look_at
     from hwangmod.mesh.io import load_mesh
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
 
     raw = sorted((REPO / "meshes" / "raw").glob("*.ply"))
     paths = raw + sorted((REPO / "meshes" / "models").glob("*.ply")) + sorted((REPO / "meshes" / "occluders").glob("*.ply"))

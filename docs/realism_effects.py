@@ -67,7 +67,7 @@ def _crop2x(rgb: np.ndarray, cy: int, cx: int) -> np.ndarray:
 
 
 def main() -> None:
-    from hwangmod import effects as fx
+    from hwangmod.sensor import effects as fx
     from hwangmod.farm.job import load_job
     from hwangmod.farm.runner import job_obj_ids
     from hwangmod.render.blender import BlenderRenderer

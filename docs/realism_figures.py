@@ -63,7 +63,7 @@ depth_of_field = true
 def _harvest_range_views(root: Path) -> int:
     """How many images have a ground-truth fruit centre closer than the harvest range to the camera."""
     from hwangmod.bop import jsonio, layout
-    from hwangmod.classes import HARVEST_RANGE_MM
+    from hwangmod.core.classes import HARVEST_RANGE_MM
 
     dl, n = layout.DatasetLayout(root), 0
     for sid in dl.scene_ids("train_pbr"):

@@ -18,7 +18,7 @@ import sys
 
 from hwangmod import __version__, stats
 from hwangmod.annotate import cli as annotate_cli
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 from hwangmod.evaluate import cli as evaluate_cli
 from hwangmod.export import cli as export_cli
 from hwangmod.farm import cli as farm_cli

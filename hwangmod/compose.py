@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.atomic import copy_atomic
 from hwangmod.bop import images, jsonio, layout
 from hwangmod.bop.dataset import dataset_classes, require_same_models
 from hwangmod.bop.writer import dataset_name, rebuild_scene_files, write_split_files
-from hwangmod.errors import HwangmodError
+from hwangmod.core.atomic import copy_atomic
+from hwangmod.core.errors import HwangmodError
 
 SCENE_MAX = 1000
 

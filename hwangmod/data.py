@@ -40,8 +40,8 @@ import numpy as np
 
 from hwangmod.bop import images, layout
 from hwangmod.bop.dataset import load_scene
-from hwangmod.errors import HwangmodError
-from hwangmod.geometry import scale_intrinsics
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import scale_intrinsics
 
 DEPTH_SOURCES = (None, "auto", "noisy", "exact")
 
@@ -196,7 +196,7 @@ def build_item(rgb, orig_size, size, cam: dict, gts: list[dict], infos: list[dic
 
 def to_torch(item: dict) -> dict:
     """Image as a float CHW tensor in [0, 1], the rest as tensors (needs hwangmod[train])."""
-    from hwangmod.errors import require
+    from hwangmod.core.errors import require
 
     torch = require("torch", "train")
     out = {}
@@ -221,7 +221,7 @@ def collate(items: list[dict]) -> dict:
     stacked (images must share a size: pass ``size=``); every per-instance field (``obj_ids``, ``boxes``,
     ``boxes_visib``, ``R``, ``t``, ``visib_fract``, ``gt_ids``, masks) as a list of B tensors, one per image,
     with N_i rows each (N_i = 0 for an image without fruit)."""
-    from hwangmod.errors import require
+    from hwangmod.core.errors import require
 
     torch = require("torch", "train")
     if not items:

@@ -19,7 +19,7 @@ import json
 import time
 from pathlib import Path
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 REPO = Path(__file__).resolve().parents[1]
 SINGLE_TEST_INSTANCES = 300  # single-fruit test instances for a +-3-point 95 % interval on ADD-S@10 % near 90 %

@@ -7,8 +7,8 @@ job's ``[render]`` overrides them (:mod:`hwangmod.farm.job`, which also holds th
 
 from __future__ import annotations
 
-from hwangmod.config import Field as F
-from hwangmod.config import non_negative, positive
+from hwangmod.core.config import Field as F
+from hwangmod.core.config import non_negative, positive
 
 # [render] denoiser -> the quality of Cycles' bundled Open Image Denoise (None: no denoiser). All run on the
 # CPU after the render, from the Combined, albedo and normal passes; "balanced" and "fast" trade detail

@@ -2,7 +2,7 @@
 
 Per class: images it is visible in (the valid-poses rule), instances, instances per image, visib_fract
 histogram and occlusion bands (hidden = 0, < 0.1, 0.1-0.5, 0.5-0.9, >= 0.9), camera distance ‖cam_t_m2c‖
-in mm with the share inside the harvest range (:data:`hwangmod.classes.HARVEST_RANGE_MM`), and amodal 2D
+in mm with the share inside the harvest range (:data:`hwangmod.core.classes.HARVEST_RANGE_MM`), and amodal 2D
 box sizes (bbox_obj w, h in px, visible instances). Numbers go into fixed-bin histograms, so memory does
 not grow with the dataset; distance and box quantiles are exact to the bin width (5 mm, 1 px).
 """
@@ -18,8 +18,8 @@ import numpy as np
 
 from hwangmod.bop import jsonio, layout, valid_poses
 from hwangmod.bop.dataset import dataset_classes, load_min_visib_fract
-from hwangmod.classes import HARVEST_RANGE_MM
-from hwangmod.errors import HwangmodError
+from hwangmod.core.classes import HARVEST_RANGE_MM
+from hwangmod.core.errors import HwangmodError
 
 BANDS = (("hidden", None, 0.0), ("<0.1", 0.0, 0.1), ("0.1-0.5", 0.1, 0.5), ("0.5-0.9", 0.5, 0.9), (">=0.9", 0.9, 1.01))
 VISIB_BINS = np.linspace(0.0, 1.0, 21)

@@ -29,9 +29,9 @@ import numpy as np
 from hwangmod.bop import jsonio
 from hwangmod.bop.ply import MeshData, write_bop_ply
 from hwangmod.bop.targets import targets_bop19
-from hwangmod.geometry import look_at, rot_about, transform
+from hwangmod.core.geometry import look_at, rot_about, transform
+from hwangmod.core.raster import rasterize
 from hwangmod.mesh.info import model_info
-from hwangmod.raster import rasterize
 
 W, H = 160, 120
 K = np.array([[150.0, 0.0, 79.5], [0.0, 150.0, 59.5], [0.0, 0.0, 1.0]])

@@ -28,7 +28,7 @@ from hwangmod.annotate.session import LabelSession
 from hwangmod.annotate.ui import UIServer
 from hwangmod.bop import images, jsonio
 from hwangmod.bop.ply import read_ply_strict, vertex_normals
-from hwangmod.geometry import rot_about, rotation_angle_deg
+from hwangmod.core.geometry import rot_about, rotation_angle_deg
 from hwangmod.validate import validate_dataset
 
 MODELS = REPO / "meshes" / "models"

@@ -37,7 +37,7 @@ def _render_sphere(tmp_path, **cfg):
 @cycles
 def test_wide_filter_keeps_sphere_labels_exact(tmp_path):
     """Blackman-Harris 1.5 px RGB, yet the index pass equals the analytic disc and the rasteriser bit for bit."""
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
 
     passes, assets, K, W, H, R, t, r = _render_sphere(tmp_path, filter_width=1.5, samples=8)
     hit, z_true, _ = _analytic_sphere(K, W, H, R, t, r)

@@ -129,3 +129,14 @@ def test_heavy_dependencies_stay_in_their_module():
 def test_no_module_over_500_lines():
     big = [f"{p.relative_to(PKG)}: {n}" for p, _ in _modules() if (n := len(p.read_text().splitlines())) > 500]
     assert not big, big
+
+
+def test_top_level_shows_the_layers():
+    """At most 8 loose modules beside the packages (the dunders aside), and core/ is the bottom layer: it
+    imports no other hwangmod unit."""
+    loose = sorted(p.name for p in PKG.glob("*.py") if not p.name.startswith("__"))
+    assert len(loose) <= 8, loose
+    g = import_graph()
+    assert not g.get("core"), dict(g.get("core", {}))
+    for low in ("sensor", "bop"):
+        assert set(g.get(low, {})) <= {"core"}, (low, dict(g[low]))

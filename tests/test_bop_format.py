@@ -8,7 +8,7 @@ import pytest
 from pycocotools import mask as cocomask
 
 from hwangmod.bop import coco, gt_info, images, jsonio, layout, targets, valid_poses
-from hwangmod.errors import FormatError
+from hwangmod.core.errors import FormatError
 
 # Hand-written expected file: what bop_toolkit's save_json writes for this scene_gt.
 EXPECTED_SCENE_GT = (

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from pycocotools import mask as cocomask
 
-from hwangmod import boxes
-from hwangmod.atomic import atomic_path, copy_atomic, temp_path, write_bytes_atomic
 from hwangmod.bop import dataset, jsonio
 from hwangmod.bop.layout import DatasetLayout
-from hwangmod.errors import FormatError, HwangmodError
-from hwangmod.geometry import intrinsics, project, project_cam
+from hwangmod.core import boxes
+from hwangmod.core.atomic import atomic_path, copy_atomic, temp_path, write_bytes_atomic
+from hwangmod.core.errors import FormatError, HwangmodError
+from hwangmod.core.geometry import intrinsics, project, project_cam
 
 K = intrinsics(500.0, 400.0, 320.0, 240.0)
 

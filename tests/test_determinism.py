@@ -1,4 +1,4 @@
-"""Machine-independent bytes (issue 25): hwangmod.exact against numpy, and the sampler and a raster-engine
+"""Machine-independent bytes (issue 25): hwangmod.core.exact against numpy, and the sampler and a raster-engine
 dataset byte-identical whichever BLAS kernel, numpy SIMD dispatch or glibc libm variant a CPU picks.
 
 A fresh machine with another CPU resolved OpenBLAS's kernel (and numpy's AVX-512 ``sin``/``exp``/``power``,
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO
-from hwangmod import exact
+from hwangmod.core import exact
 
 X86 = platform.machine() in ("x86_64", "AMD64")
 
@@ -71,7 +71,7 @@ def test_products_match_matmul():
 def test_rotations_are_rotations_and_match_scipy():
     from scipy.spatial.transform import Rotation
 
-    from hwangmod.geometry import is_rotation, random_rotation, rot_about
+    from hwangmod.core.geometry import is_rotation, random_rotation, rot_about
 
     R = random_rotation(np.random.default_rng(4), 50)
     ref = Rotation.random(50, random_state=np.random.default_rng(4)).as_matrix()

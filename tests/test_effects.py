@@ -1,4 +1,4 @@
-"""Camera effects (hwangmod/effects.py): each effect against an independent expectation, labels unchanged,
+"""Camera effects (hwangmod/sensor/effects.py): each effect against an independent expectation, labels unchanged,
 per-image JPEG quality, determinism and bad input."""
 
 from pathlib import Path
@@ -9,12 +9,12 @@ from PIL import Image
 from test_render import cycles
 
 from conftest import write_job
-from hwangmod import effects as fx
 from hwangmod.cli import main
+from hwangmod.core.geometry import intrinsics
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job
-from hwangmod.geometry import intrinsics
 from hwangmod.scene.spec import load_spec
+from hwangmod.sensor import effects as fx
 
 ALL_ON = """[sequence]
 enabled = true

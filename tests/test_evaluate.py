@@ -7,13 +7,13 @@ import pytest
 from conftest import write_job
 from hwangmod.bop import jsonio
 from hwangmod.cli import main
+from hwangmod.core.geometry import rot_about
 from hwangmod.evaluate import pose_error as pe
 from hwangmod.evaluate.data import load_split
 from hwangmod.evaluate.poses import evaluate_poses
 from hwangmod.evaluate.results import load_results, parse_result_filename, result_filename, save_results
 from hwangmod.evaluate.ripeness import evaluate_ripeness
 from hwangmod.farm.runner import render_job
-from hwangmod.geometry import rot_about
 
 
 @pytest.fixture(scope="module")
@@ -290,7 +290,7 @@ def test_overlapping_sphere_projections_against_rasterised_discs(x, z, overlap):
     (0, 0, 500) and (x, 0, z) mm) share pixels exactly when the function says so (cases >= 2 px from the edge)."""
     import trimesh
 
-    from hwangmod.raster import silhouette
+    from hwangmod.core.raster import silhouette
 
     K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
     s = trimesh.creation.icosphere(subdivisions=4, radius=30.0)

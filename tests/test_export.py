@@ -6,7 +6,7 @@
   IoU >= 0.98 (polygons); boxes, ignore rules, 6D fields against scene_gt.
 * Linemod: parsed step by step as EfficientPose's ``LineModGenerator`` does (folder ids, example lists,
   the rgb -> mask path rule, first annotation, box from the mask); YAML through PyYAML; poses to 1e-6.
-* WebDataset: the standard library's tarfile sees the naming convention; :class:`hwangmod.shards.ShardDataset`
+* WebDataset: the standard library's tarfile sees the naming convention; :class:`hwangmod.export.webdataset_reader.ShardDataset`
   equals BopDataset item for item.
 * Bad input: one line, exit 2.
 """
@@ -28,8 +28,8 @@ from conftest import write_job
 from hwangmod.bop import images, jsonio
 from hwangmod.bop.dataset import load_scene
 from hwangmod.bop.layout import DatasetLayout
-from hwangmod.boxes import mask_bbox
 from hwangmod.cli import main
+from hwangmod.core.boxes import mask_bbox
 from hwangmod.data import BopDataset
 from hwangmod.export.common import assign_parts, yaml_scalar
 from hwangmod.farm.runner import render_job
@@ -374,7 +374,7 @@ def test_yaml_floats_load_back_as_the_same_floats():
 
 
 def test_webdataset_shards_follow_the_convention_and_equal_bopdataset(ds, tmp_path, capsys):
-    from hwangmod.shards import ShardDataset
+    from hwangmod.export.webdataset_reader import ShardDataset
 
     out = tmp_path / "w"
     rc, _ = _run(["export", "webdataset", str(ds), str(out), "--shard-size", "3"], capsys)
@@ -407,7 +407,7 @@ def test_webdataset_shards_follow_the_convention_and_equal_bopdataset(ds, tmp_pa
 
 def test_webdataset_as_a_torch_iterable_dataset(ds, tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from hwangmod.shards import ShardDataset
+    from hwangmod.export.webdataset_reader import ShardDataset
 
     out = tmp_path / "w"
     assert _run(["export", "webdataset", str(ds), str(out), "--shard-size", "2"], capsys)[0] == 0

@@ -15,10 +15,10 @@ from foreign_fixtures import blenderproc_dataset, lmo_dataset
 from hwangmod.bop import jsonio, rotations
 from hwangmod.bop.provenance import dataset_by_hwangmod
 from hwangmod.cli import main
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import rot_about
 from hwangmod.data import BopDataset
-from hwangmod.errors import HwangmodError
 from hwangmod.evaluate.results import save_results
-from hwangmod.geometry import rot_about
 from hwangmod.stats import dataset_stats
 from hwangmod.validate import validate_dataset
 

@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hwangmod import geometry as g
+from hwangmod.core import geometry as g
 
 vec3 = st.lists(st.floats(-5, 5, allow_nan=False), min_size=3, max_size=3)
 

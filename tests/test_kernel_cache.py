@@ -14,7 +14,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 from hwangmod.track import kernel
 from hwangmod.track.sort import Sort
 

@@ -11,9 +11,9 @@ import trimesh
 
 from conftest import REPO, needs_bpy, write_job
 from hwangmod.cli import main
-from hwangmod.errors import FormatError, SpecError
+from hwangmod.core.errors import FormatError, SpecError
+from hwangmod.core.geometry import intrinsics, look_at
 from hwangmod.farm.job import load_job
-from hwangmod.geometry import intrinsics, look_at
 from hwangmod.scene import lights as L
 from hwangmod.scene.assets import load_assets
 from hwangmod.scene.draws import stream_rng
@@ -90,7 +90,7 @@ def test_relative_sun_irradiance():
 # ---------------------------------------------------------------- sampling
 # sha256 of the sorted JSON of sample_scene(...) (write_job's job, seed 7), fruit appearance left out (the
 # fruit-variety work changed the peel draws on purpose): the sky defaults keep the rest. Pinned before issue
-# 14, re-pinned once in issue 25 when the sampler moved to hwangmod.exact's machine-independent arithmetic
+# 14, re-pinned once in issue 25 when the sampler moved to hwangmod.core.exact's machine-independent arithmetic
 # (every scene kept its structure and draws; values moved by <= 2e-13 relative). test_determinism.py holds
 # these bytes equal across BLAS kernels and CPU feature sets.
 BEFORE = {("canopy", 0): "aa43f8e14056b3c7b5490906c7120c4613e86655607e7b2bdc3cdc031b5ca288",

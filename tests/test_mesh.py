@@ -15,7 +15,7 @@ from scipy.spatial.distance import pdist
 from hwangmod.bop.jsonio import load_models_info, save_models_info
 from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.cli import main
-from hwangmod.errors import MeshError
+from hwangmod.core.errors import MeshError
 from hwangmod.mesh import procedural
 from hwangmod.mesh.prepare import prepare
 

@@ -18,8 +18,8 @@ from conftest import REPO, needs_bpy, write_job
 from hwangmod.bop import images
 from hwangmod.bop.layout import DatasetLayout
 from hwangmod.cli import build_parser, main
+from hwangmod.core.errors import FormatError
 from hwangmod.data import BopDataset
-from hwangmod.errors import FormatError
 from hwangmod.farm.runner import render_job
 from hwangmod.render.device import nvidia_driver_present as device_driver
 
@@ -69,9 +69,9 @@ def test_collate_batches_bopdataset_items_with_varying_fruit_counts(ds):
 def test_collate_batches_shard_items_and_refuses_mixed_sizes(ds, tmp_path, capsys):
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
+    from hwangmod.core.errors import HwangmodError
     from hwangmod.data import collate
-    from hwangmod.errors import HwangmodError
-    from hwangmod.shards import ShardDataset
+    from hwangmod.export.webdataset_reader import ShardDataset
 
     out = tmp_path / "w"
     assert _run(["export", "webdataset", str(ds), str(out), "--shard-size", "4"], capsys)[0] == 0
@@ -107,7 +107,7 @@ def test_calibrate_with_a_literal_glob_is_one_line_without_opencv_noise(tmp_path
 def test_calibrate_expands_a_pattern_the_shell_left_alone(tmp_path, capsys):
     from test_real import _board_photo
 
-    from hwangmod.geometry import look_at
+    from hwangmod.core.geometry import look_at
 
     rng = np.random.default_rng(1)
     centre = np.array([9 * 25 / 2, 6 * 25 / 2, 0.0])

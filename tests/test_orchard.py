@@ -156,7 +156,7 @@ def test_views_and_label_ids(orchard):
             assert ((d >= 199.9) & (d <= 1500.1)).any() and eye[2] > 0 and eye[1] < 0  # in the alley
             # index ids: fruit, the tree's wood and its leaves are distinct and all seen by the rasteriser
             meshes, ids = posed_meshes(spec["fruits"], spec["occluders"], assets, v["R_w2c"], v["t_w2c"])
-            from hwangmod.raster import rasterize
+            from hwangmod.core.raster import rasterize
 
             _, idx = rasterize(spec["image"]["K"], 160, 120, meshes, ids)
             seen = set(np.unique(idx).tolist())

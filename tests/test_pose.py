@@ -10,10 +10,10 @@ torch = pytest.importorskip("torch")
 
 from conftest import write_job  # noqa: E402
 from hwangmod.cli import main  # noqa: E402
+from hwangmod.core.geometry import scale_intrinsics  # noqa: E402
 from hwangmod.data import BopDataset, MixedDataset  # noqa: E402
 from hwangmod.evaluate import pose_error as pe  # noqa: E402
 from hwangmod.farm.runner import render_job  # noqa: E402
-from hwangmod.geometry import scale_intrinsics  # noqa: E402
 from hwangmod.pose.augment import augment_6d  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, project_centre, translation_from_centre  # noqa: E402
 from hwangmod.pose.losses import transformation_loss  # noqa: E402
@@ -138,8 +138,8 @@ def test_dataset_resize_filters_and_mixing(ds):
 
 def test_training_box_target_is_the_evaluators_projected_box():
     """encode()'s box target decodes to the box of the model points projected by hand (pixel centres, no
-    +1, points behind the camera dropped): the box hwangmod.boxes gives the evaluators and the tracker."""
-    from hwangmod.boxes import projected_box
+    +1, points behind the camera dropped): the box hwangmod.core.boxes gives the evaluators and the tracker."""
+    from hwangmod.core.boxes import projected_box
     from hwangmod.pose.model import STRIDE
     from hwangmod.pose.train import ModelPoints, encode
 
@@ -222,7 +222,7 @@ def test_bad_input_one_line_exit_2(ds, tmp_path, capsys, argv, msg):
 
 
 def test_empty_split_after_filters(ds):
-    from hwangmod.errors import HwangmodError
+    from hwangmod.core.errors import HwangmodError
 
     with pytest.raises(HwangmodError, match="no images"):
         BopDataset(ds, "train_pbr", min_visib_fract=1.01, skip_empty=True)

@@ -11,15 +11,15 @@ torch = pytest.importorskip("torch")
 
 from conftest import write_job  # noqa: E402
 from hwangmod.cli import main  # noqa: E402
+from hwangmod.core.errors import HwangmodError  # noqa: E402
 from hwangmod.data import BopDataset  # noqa: E402
-from hwangmod.depth_noise import realsense_d435  # noqa: E402
-from hwangmod.errors import HwangmodError  # noqa: E402
 from hwangmod.farm.runner import render_job  # noqa: E402
 from hwangmod.pose.augment import augment_6d  # noqa: E402
 from hwangmod.pose.depth_fit import fit_translation, radius_along  # noqa: E402
 from hwangmod.pose.inputs import network_input  # noqa: E402
 from hwangmod.pose.predict import Predictor  # noqa: E402
 from hwangmod.pose.train import Trainer, held_out_scenes, resolve_device  # noqa: E402
+from hwangmod.sensor.depth_noise import realsense_d435  # noqa: E402
 
 torch.set_num_threads(1)
 K = np.array([[150.0, 0, 79.5], [0, 150.0, 59.5], [0, 0, 1]])

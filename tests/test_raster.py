@@ -6,8 +6,8 @@ import trimesh
 
 from hwangmod.annotate.masks import amodal_canvas
 from hwangmod.bop import gt_info as gti
-from hwangmod.geometry import intrinsics
-from hwangmod.raster import rasterize
+from hwangmod.core.geometry import intrinsics
+from hwangmod.core.raster import rasterize
 
 
 def _sphere(r, c, sub=5):

@@ -18,9 +18,9 @@ from hwangmod.bop.layout import DatasetLayout
 from hwangmod.bop.ply import read_ply_strict, vertex_normals
 from hwangmod.cli import main
 from hwangmod.compose import mix, split_dataset
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import look_at, rotation_angle_deg
 from hwangmod.farm.runner import render_job
-from hwangmod.geometry import look_at, rotation_angle_deg
 from hwangmod.validate import validate_dataset
 
 K_TRUE = np.array([[600.0, 0, 322.0], [0, 605.0, 238.0], [0, 0, 1]])

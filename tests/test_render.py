@@ -12,9 +12,9 @@ from conftest import label_bytes, needs_bpy, write_job
 from hwangmod.bop import images, jsonio, layout, valid_poses
 from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
 from hwangmod.cli import main
+from hwangmod.core.geometry import intrinsics, look_at, project
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job
-from hwangmod.geometry import intrinsics, look_at, project
 from hwangmod.scene.assets import SceneAssets, Shape
 
 CYCLES_MARKS = (needs_bpy, pytest.mark.render, pytest.mark.slow)
@@ -71,7 +71,7 @@ def _analytic_sphere(K, W, H, R, t, r):
 @pytest.mark.parametrize("engine", ["raster", pytest.param("cycles", marks=CYCLES_MARKS)])
 def test_sphere_depth_and_silhouette_match_geometry(tmp_path, engine):
     """Both engines against the analytic sphere (icosphere facets lie up to ~0.1 mm inside it)."""
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
 
     if engine == "cycles":
         from hwangmod.render.blender import BlenderRenderer as Engine
@@ -175,7 +175,7 @@ def test_dataset_layout_and_annotations(dataset):
 
 
 def _render_depth(K, g, models, cam):
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
 
     m = models[g["obj_id"]]
     d, _ = rasterize(K, cam["width"], cam["height"], [(m.vertices @ g["cam_R_m2c"].T + g["cam_t_m2c"], m.faces)])

@@ -15,7 +15,7 @@ import pytest
 from conftest import write_job
 from hwangmod.bop import layout
 from hwangmod.cli import main
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 from hwangmod.farm import bookkeeping as bk
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job

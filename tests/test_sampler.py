@@ -9,10 +9,10 @@ import pytest
 import trimesh
 
 from conftest import REPO, write_job
-from hwangmod.errors import SpecError
+from hwangmod.core.errors import SpecError
+from hwangmod.core.geometry import is_rotation
+from hwangmod.core.raster import rasterize
 from hwangmod.farm.job import load_job
-from hwangmod.geometry import is_rotation
-from hwangmod.raster import rasterize
 from hwangmod.scene.assets import load_assets
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.sampler import sample_scene

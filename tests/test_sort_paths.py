@@ -7,7 +7,7 @@ works; shape errors; the faithful filterpy filter by hand."""
 import numpy as np
 import pytest
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 from hwangmod.track import kernel, reference, sort_compat
 from hwangmod.track.reference import FilterpyKalmanFilter, LeanKalmanFilter, ReferenceSort
 from hwangmod.track.sort import Sort, TrackInputError

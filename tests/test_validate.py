@@ -14,8 +14,8 @@ import pytest
 
 from conftest import REPO, write_job
 from hwangmod.bop import jsonio
-from hwangmod.classes import HARVEST_RANGE_MM
 from hwangmod.cli import main
+from hwangmod.core.classes import HARVEST_RANGE_MM
 from hwangmod.farm.runner import render_job
 from hwangmod.stats import Hist, dataset_stats
 from hwangmod.validate import validate_dataset
@@ -413,7 +413,7 @@ def _posed_models(seed, n=6):
     from scipy.spatial.transform import Rotation
 
     from hwangmod.bop.ply import read_ply_strict
-    from hwangmod.geometry import project_cam, transform
+    from hwangmod.core.geometry import project_cam, transform
 
     rng = np.random.default_rng(seed)
     K = np.array([[615.0, 0, 319.5], [0, 615.0, 239.5], [0, 0, 1]])
@@ -434,9 +434,9 @@ def _posed_models(seed, n=6):
 
 
 def test_span_rasteriser_equals_the_project_rasteriser():
-    """validate/spans.py (the validator's oracle) against hwangmod.raster, pixel for pixel, with and without
+    """validate/spans.py (the validator's oracle) against hwangmod.core.raster, pixel for pixel, with and without
     back-face culling; and a box cut through the mesh (the canvas border) on both."""
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
     from hwangmod.validate.spans import orientation, raster_box
 
     for uv, z, f, w, h, vc, Kb, m in _posed_models(5):
@@ -579,7 +579,7 @@ def test_hist_quantiles_and_share_against_numpy():
 
 def test_select_splits(clean, tmp_path):
     from hwangmod.bop.layout import DatasetLayout
-    from hwangmod.errors import HwangmodError
+    from hwangmod.core.errors import HwangmodError
 
     assert DatasetLayout(clean).select_splits() == ["test"] == DatasetLayout(clean).select_splits(["test"])
     with pytest.raises(HwangmodError, match="split 'nope' not found \\(have: test\\)"):

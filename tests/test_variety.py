@@ -18,9 +18,9 @@ from conftest import REPO, write_job
 from hwangmod.bop import jsonio, layout, valid_poses
 from hwangmod.bop.dataset import dataset_classes, load_classes
 from hwangmod.bop.ply import read_ply_strict
-from hwangmod.classes import DEFAULT_CLASSES, ClassMap, ripeness_class
 from hwangmod.cli import main
-from hwangmod.errors import FormatError, SpecError
+from hwangmod.core.classes import DEFAULT_CLASSES, ClassMap, ripeness_class
+from hwangmod.core.errors import FormatError, SpecError
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job
 from hwangmod.scene.assets import load_assets
@@ -32,7 +32,7 @@ from hwangmod.track.harvest import HARVEST, NAVIGATION, plan_frame
 SIZES = REPO / "meshes" / "sizes" / "models"
 SIZE_MAP = {1: "ripe", 2: "unripe", 3: "ripe", 4: "unripe", 5: "ripe", 6: "unripe"}
 # sample_scene geometry of the three presets at commit 1eefa27 (before fruit variety), see _fingerprint;
-# re-pinned once in issue 25 for hwangmod.exact's machine-independent arithmetic (same draws and structure,
+# re-pinned once in issue 25 for hwangmod.core.exact's machine-independent arithmetic (same draws and structure,
 # values within 2e-13 relative of the old ones; test_determinism.py holds them across CPUs)
 BEFORE = {"volume": "2b89ebc8767e53e4", "canopy": "14be4334b7a4f277", "single": "7e64071ea0624a05"}
 
@@ -302,7 +302,7 @@ def test_rendered_hue_moves_green_to_orange_with_ripeness():
     pytest.importorskip("bpy")
     import cv2
 
-    from hwangmod.geometry import intrinsics, look_at
+    from hwangmod.core.geometry import intrinsics, look_at
     from hwangmod.render.blender import BlenderRenderer
 
     assets = load_assets(REPO / "meshes" / "models", REPO / "meshes" / "occluders", [1, 2])
@@ -407,7 +407,7 @@ def test_one_class_job_writes_a_consistent_map(tmp_path):
 def test_predict_reports_the_class_obj_id():
     """decode: heatmap channel c -> the map's obj_id for class c (training with classes.json), else c + 1."""
     torch = pytest.importorskip("torch")
-    from hwangmod.classes import class_obj_ids
+    from hwangmod.core.classes import class_obj_ids
     from hwangmod.pose.predict import decode
 
     out = {"cls": torch.full((1, 2, 6, 8), -10.0), "trans": torch.zeros((1, 3, 6, 8)),

@@ -6,5 +6,5 @@ poses with solvePnP (pnp.py); adding labelled real images to a BOP split (label.
 UI (``annotate ui``: session.py the API's logic, modelview.py the model pane's renders and picking, ui.py
 the HTTP server, static/ the page).
 
-May import: numpy, OpenCV, scipy (lazily), the standard library's http.server, hwangmod.geometry, hwangmod.raster, hwangmod.bop, hwangmod.errors (and
+May import: numpy, OpenCV, scipy (lazily), the standard library's http.server, hwangmod.core.geometry, hwangmod.core.raster, hwangmod.bop, hwangmod.core.errors (and
 hwangmod.compose for the commands in cli.py) — never scene/, render/ or farm/ (farm/runner.py calls into annotate, not the other way)."""

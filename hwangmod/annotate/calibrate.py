@@ -19,11 +19,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import jsonio
 from hwangmod.bop.images import read_image
 from hwangmod.bop.layout import CAMERA_CALIBRATION
-from hwangmod.errors import FormatError, HwangmodError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.errors import FormatError, HwangmodError
 
 
 def parse_board(text: str) -> tuple[int, int]:

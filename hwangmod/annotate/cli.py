@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 
 from hwangmod.bop.layout import CAMERA_CALIBRATION, CAMERA_JSON, MODEL_KINDS
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 _METHOD = "solvePnP method: sqpnp (all points) or ransac (outlier points dropped)"
 

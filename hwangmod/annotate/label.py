@@ -34,8 +34,8 @@ from hwangmod.annotate.pnp import solve_pose
 from hwangmod.bop import images, jsonio, layout
 from hwangmod.bop.dataset import load_classes, load_models
 from hwangmod.bop.writer import dataset_name, rebuild_scene_files, write_image, write_split_files
-from hwangmod.errors import FormatError, HwangmodError
-from hwangmod.geometry import project_cam
+from hwangmod.core.errors import FormatError, HwangmodError
+from hwangmod.core.geometry import project_cam
 
 RENDERED_DEPTH_SCALE = 0.1
 IMAGES_PER_SCENE = 1000  # BOP's 6-digit im_ids stay below this per scene folder

@@ -13,7 +13,7 @@ from a rasterisation of the labelled fruit) both use :func:`annotate_image`; mix
   pixel the renderer saw as the fruit is part of its silhouette, so mask_visib is a subset of mask;
 * gt_info: :func:`hwangmod.bop.gt_info.calc_gt_info` (the toolkit's rules).
 
-Imports numpy, hwangmod.geometry, hwangmod.raster and hwangmod.bop (never scene/ or farm/).
+Imports numpy, hwangmod.core.geometry, hwangmod.core.raster and hwangmod.bop (never scene/ or farm/).
 """
 
 from __future__ import annotations
@@ -22,10 +22,10 @@ import numpy as np
 
 from hwangmod.bop import gt_info as gti
 from hwangmod.bop.writer import Instance
-from hwangmod.boxes import projected_box_cam
-from hwangmod.geometry import transform
+from hwangmod.core.boxes import projected_box_cam
+from hwangmod.core.geometry import transform
+from hwangmod.core.raster import rasterize, silhouette
 from hwangmod.index_pass import fruit_index
-from hwangmod.raster import rasterize, silhouette
 
 VISIBILITY_MODES = ("instance", "depth_test")
 DEFAULT_DELTA_MM = 15.0  # the toolkit's depth-test tolerance

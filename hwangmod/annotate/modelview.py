@@ -2,7 +2,7 @@
 
 A :class:`View` is an orbit camera about the model's box centre: ``yaw`` and ``pitch`` in degrees,
 ``zoom`` (1 = the model's diameter spans 1/1.25 of the view), ``size`` the square view's side in px.
-The render is hwangmod's rasteriser (:func:`hwangmod.raster.rasterize`, OpenCV pixel centres: view pixel
+The render is hwangmod's rasteriser (:func:`hwangmod.core.raster.rasterize`, OpenCV pixel centres: view pixel
 (i, j) samples the point u = i, v = j); its planar depth is the position buffer: the pixel (i, j) with
 depth z shows the camera point z K^-1 (i, j, 1), i.e. the model point R^T (X_c - t), mm, model frame,
 exactly on the mesh surface. Shading: each pixel takes the colour and normal of its nearest vertex
@@ -20,9 +20,9 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from hwangmod.errors import HwangmodError
-from hwangmod.geometry import look_at, transform
-from hwangmod.raster import rasterize
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import look_at, transform
+from hwangmod.core.raster import rasterize
 
 DEFAULT_VIEW = {"yaw": 30.0, "pitch": 20.0, "zoom": 1.0, "size": 384}
 LIMITS = {"pitch": (-89.0, 89.0), "zoom": (0.2, 20.0), "size": (64, 1024)}

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hwangmod.errors import HwangmodError
-from hwangmod.geometry import project_cam
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import project_cam
 
 COLLINEAR_TOL = 1e-3  # smallest/largest singular value of the centred points
 

@@ -10,7 +10,7 @@ Overlays come back in original-photo pixels (the solved silhouette and axes are 
 image the BOP files hold, then moved through the distortion). The model pane is drawn here by
 :mod:`hwangmod.annotate.modelview` (the rasteriser plus a position buffer to pick from).
 
-Every bad input is a :class:`~hwangmod.errors.HwangmodError` (the server answers 400 with its line);
+Every bad input is a :class:`~hwangmod.core.errors.HwangmodError` (the server answers 400 with its line);
 a name outside the served folder is :class:`NotFound` (404).
 """
 
@@ -26,9 +26,9 @@ from hwangmod.annotate import modelview
 from hwangmod.annotate.label import Labeller, find_labels, parse_instances
 from hwangmod.bop import jsonio
 from hwangmod.bop.images import header_size
-from hwangmod.errors import HwangmodError
-from hwangmod.geometry import project_cam, transform
-from hwangmod.raster import silhouette
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import project_cam, transform
+from hwangmod.core.raster import silhouette
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 AXIS_MM = 30.0  # the overlay's model axes, as ``annotate check`` draws them

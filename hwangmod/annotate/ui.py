@@ -28,7 +28,7 @@ from pathlib import Path
 from urllib.parse import parse_qsl, unquote, urlsplit
 
 from hwangmod.annotate.session import LabelSession, NotFound
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 STATIC = Path(__file__).with_name("static")
 MAX_BODY = 4 * 1024 * 1024  # bytes

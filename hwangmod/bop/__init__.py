@@ -11,7 +11,7 @@
 * :mod:`~hwangmod.bop.writer` — writing a scene folder and the split files from finished annotations
   (explicit arguments; no job spec, no annotation: that is hwangmod.annotate.masks).
 
-Units as in the files: mm, OpenCV camera frame. May import only the bottom layer (hwangmod.boxes, geometry,
+Units as in the files: mm, OpenCV camera frame. May import only the bottom layer (hwangmod.core.boxes, geometry,
 atomic, errors, classes) and never a package above it. See docs/format.md and
 shared/reference/bop-format.md; nothing outside this package spells a BOP file name.
 """

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hwangmod import boxes
+from hwangmod.core import boxes
 
 IGNORE_VISIB_FRACT = 0.1
 

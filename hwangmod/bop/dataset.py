@@ -27,8 +27,8 @@ from hwangmod.bop.layout import (
     SceneLayout,
     model_name,
 )
-from hwangmod.classes import ClassMap, as_class_map, parse_classes
-from hwangmod.errors import FormatError, HwangmodError
+from hwangmod.core.classes import ClassMap, as_class_map, parse_classes
+from hwangmod.core.errors import FormatError, HwangmodError
 
 
 @dataclass

@@ -15,8 +15,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.atomic import write_bytes_atomic
-from hwangmod.errors import FormatError
+from hwangmod.core.atomic import write_bytes_atomic
+from hwangmod.core.errors import FormatError
 
 JPEG_QUALITY = 95
 _PNG = [cv2.IMWRITE_PNG_COMPRESSION, 3]

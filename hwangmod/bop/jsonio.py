@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.atomic import write_text_atomic
-from hwangmod.errors import FormatError
-from hwangmod.geometry import is_rotation
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.errors import FormatError
+from hwangmod.core.geometry import is_rotation
 
 
 def to_plain(obj):

@@ -136,7 +136,7 @@ class DatasetLayout:
 
     def require_split(self, split: str) -> None:
         """Raise a one-line HwangmodError unless the dataset exists and has this split."""
-        from hwangmod.errors import HwangmodError
+        from hwangmod.core.errors import HwangmodError
 
         if not self.root.is_dir():
             raise HwangmodError("dataset folder not found", self.root)
@@ -147,7 +147,7 @@ class DatasetLayout:
     def select_splits(self, splits=None) -> list[str]:
         """``splits`` after :meth:`require_split` on each, or every split when None/empty; raises a one-line
         HwangmodError when there is no split at all (validate and stats select splits with it)."""
-        from hwangmod.errors import HwangmodError
+        from hwangmod.core.errors import HwangmodError
 
         if splits:
             for s in splits:

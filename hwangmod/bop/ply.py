@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.atomic import write_bytes_atomic
-from hwangmod.errors import MeshError
+from hwangmod.core.atomic import write_bytes_atomic
+from hwangmod.core.errors import MeshError
 
 
 @dataclass

@@ -8,7 +8,7 @@
 
 One column per class, not per obj_id: with a class map (classes.json, several model sizes per class) the
 header token lists the class's obj_ids, e.g. ``im_id 1,3,5:ripe 2,4,6:unripe``; columns are ordered by
-their smallest obj_id. ``obj_ids`` arguments are a :class:`hwangmod.classes.ClassMap` or a plain list of
+their smallest obj_id. ``obj_ids`` arguments are a :class:`hwangmod.core.classes.ClassMap` or a plain list of
 obj_ids (default names: one column per obj_id, as before classes.json existed).
 
 "Visible" means ``visib_fract >= min_visib_fract`` (or ``> 0`` when min_visib_fract is 0, the default).
@@ -20,10 +20,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop.jsonio import save_json
-from hwangmod.classes import as_class_map
-from hwangmod.errors import FormatError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.classes import as_class_map
+from hwangmod.core.errors import FormatError
 
 
 def is_visible(visib_fract: float, min_visib_fract: float = 0.0) -> bool:

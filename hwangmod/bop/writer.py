@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.atomic import copy_atomic
 from hwangmod.bop import coco as coco_mod
 from hwangmod.bop import images, jsonio, layout, targets, valid_poses
+from hwangmod.core.atomic import copy_atomic
 
 
 @dataclass

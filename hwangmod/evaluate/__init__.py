@@ -3,12 +3,12 @@ accuracy tables, ripeness confusion, tracking metrics and the tracking files (:m
 and the ``hwangmod eval`` command (:mod:`hwangmod.evaluate.cli`).
 
 Units: poses in mm (R 3x3, t (3,)), K in pixels, errors in mm / degrees / pixels, boxes [x1, y1, x2, y2] px
-(:mod:`hwangmod.boxes`). The pose-error definitions follow the BOP toolkit's ``pose_error.py``; see
-docs/evaluate.md. May import numpy, scipy, hwangmod.boxes / geometry / raster / classes / errors and
+(:mod:`hwangmod.core.boxes`). The pose-error definitions follow the BOP toolkit's ``pose_error.py``; see
+docs/evaluate.md. May import numpy, scipy, hwangmod.core.boxes / geometry / raster / classes / errors and
 hwangmod.bop; never hwangmod.track (track imports evaluate) nor torch.
 """
 
-from hwangmod.lazy import lazy_exports
+from hwangmod.core.lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, {
     **dict.fromkeys(("add", "adi", "mspd", "mssd", "proj", "re", "te", "vsd"), "pose_error"),

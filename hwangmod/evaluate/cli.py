@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 
 def add_parser(sub) -> None:

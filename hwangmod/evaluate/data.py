@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from hwangmod.bop import dataset as bop_dataset
 from hwangmod.bop import jsonio, layout, targets
 from hwangmod.bop.rotations import NEAR_TOL
-from hwangmod.classes import ClassMap, as_class_map
+from hwangmod.core.classes import ClassMap, as_class_map
 
 
 @dataclass

@@ -32,8 +32,8 @@ from scipy.optimize import linear_sum_assignment
 from hwangmod.bop.dataset import scene_track_ids, track_id
 from hwangmod.bop.layout import DatasetLayout
 from hwangmod.bop.targets import TARGET_MIN_VISIB
-from hwangmod.boxes import iou_matrix, projected_box
-from hwangmod.errors import FormatError
+from hwangmod.core.boxes import iou_matrix, projected_box
+from hwangmod.core.errors import FormatError
 
 MAX_D = 0.5  # 1 − IoU
 
@@ -178,7 +178,7 @@ def gt_tracks(gt) -> dict[int, dict[int, list]]:
     """{scene: {im_id: [(track_id, box [x1,y1,x2,y2], obj_id, t), ...]}} of the fruit with visib_fract
     >= 0.1 of a :class:`~hwangmod.evaluate.data.SplitGT`; track_id from the scene's tracks file
     (:func:`hwangmod.bop.dataset.scene_track_ids`), box the projected model box
-    (:func:`hwangmod.boxes.projected_box`), t = cam_t_m2c (mm)."""
+    (:func:`hwangmod.core.boxes.projected_box`), t = cam_t_m2c (mm)."""
     out: dict = {}
     dl, ids = DatasetLayout(gt.root), {}
     for (sid, im), img in sorted(gt.images.items()):

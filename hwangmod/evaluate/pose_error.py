@@ -1,8 +1,8 @@
 """Pose errors as the BOP toolkit's ``pose_error.py`` defines them, plus vectorised batch versions.
 
 Poses: R (3x3), t (3,) in mm, model -> camera (OpenCV frame); ``pts`` model points (N,3) in mm, normally
-the models_eval vertices; K 3x3 in pixels. Points are posed with :func:`hwangmod.geometry.transform` and
-projected with :func:`hwangmod.geometry.project_cam` (the rasteriser's arithmetic); the batched MSPD
+the models_eval vertices; K 3x3 in pixels. Points are posed with :func:`hwangmod.core.geometry.transform` and
+projected with :func:`hwangmod.core.geometry.project_cam` (the rasteriser's arithmetic); the batched MSPD
 keeps its own homogeneous form, vectorised over the symmetries. ``syms``: the (R, t) list of :func:`symmetry_transforms`.
 """
 
@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hwangmod.boxes import projected_box_cam
-from hwangmod.geometry import project_cam, transform
+from hwangmod.core.boxes import projected_box_cam
+from hwangmod.core.geometry import project_cam, transform
 
 MAX_SYM_DISC_STEP = 0.01  # the toolkit's default: continuous symmetries in ceil(pi / 0.01) = 315 steps
 
@@ -197,7 +197,7 @@ def vsd(R_e, t_e, R_g, t_g, depth_test_mm, K, mesh, diameter: float, delta: floa
     where hwangmod (and the dataset's depth) sample at u = i (docs/format.md, "Pixel centres").
     """
     from hwangmod.bop.gt_info import depth_to_distance, visib_mask_depth_test
-    from hwangmod.raster import rasterize
+    from hwangmod.core.raster import rasterize
 
     H, W = depth_test_mm.shape
     K = np.asarray(K, float)

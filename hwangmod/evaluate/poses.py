@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from hwangmod.classes import class_name
+from hwangmod.core.classes import class_name
 from hwangmod.evaluate import pose_error as pe
 from hwangmod.evaluate.data import SplitGT, group_results, load_split
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.errors import FormatError
+from hwangmod.core.errors import FormatError
 
 HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 _NAME_RE = _re.compile(r"^(?P<method>[^_]+)_(?P<dataset>[^_\-]+)-(?P<split>[^_\-]+)(?:-(?P<split_type>[^_\-]+))?(?:_(?P<id>.+))?$")

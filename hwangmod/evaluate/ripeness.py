@@ -3,7 +3,7 @@
 Detections (rows of a BOP19 results CSV, class = the obj_id's class in the dataset's classes.json, so
 a detection of any size model of the right class is correct) and GT fruit (instances with visib_fract >= 0.1,
 the targets rule; less visible ones are ignored, as in BOP24) are compared by the 2D IoU of their
-projected model boxes (:func:`hwangmod.boxes.projected_box`, the box training targets and tracking use too;
+projected model boxes (:func:`hwangmod.core.boxes.projected_box`, the box training targets and tracking use too;
 a pose with no model point in front of the camera has no box and matches nothing). Per image, detections
 in decreasing score are matched greedily to the unmatched GT of highest IoU >= ``iou``, whatever the
 class; then the matched pairs give the ripe/unripe confusion matrix, unmatched GT are *missed* and
@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.bop.targets import TARGET_MIN_VISIB
-from hwangmod.boxes import iou_matrix, projected_box
+from hwangmod.core.boxes import iou_matrix, projected_box
 from hwangmod.evaluate.data import SplitGT
 
 MIN_VISIB = TARGET_MIN_VISIB  # GT fruit less visible than this are ignored (the targets rule)

@@ -58,7 +58,7 @@ def add_parser(sub) -> None:
 
 
 def _visib(v: float) -> float:
-    from hwangmod.errors import HwangmodError
+    from hwangmod.core.errors import HwangmodError
 
     if not 0.0 <= v <= 1.0:
         raise HwangmodError(f"--min-visib must be in [0, 1], got {v}")

@@ -30,11 +30,11 @@ import json
 import numpy as np
 from pycocotools import mask as mask_util
 
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import images
 from hwangmod.bop.coco import IGNORE_VISIB_FRACT
-from hwangmod.classes import CLASS_ORDER
-from hwangmod.errors import HwangmodError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.classes import CLASS_ORDER
+from hwangmod.core.errors import HwangmodError
 from hwangmod.export import common
 from hwangmod.export.masks import VisibleMasks
 from hwangmod.export.polygons import edge_polygons

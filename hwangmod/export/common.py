@@ -2,7 +2,7 @@
 folder rule (empty, or ``--force``), copying or linking files, and the instances an export keeps.
 
 An image's export name (its *key*) is ``<split>_<scene_id:06d>_<im_id:06d>``: unique over a dataset, no dots
-(WebDataset keys end at the first dot), and it names the source image. Boxes follow :mod:`hwangmod.boxes`;
+(WebDataset keys end at the first dot), and it names the source image. Boxes follow :mod:`hwangmod.core.boxes`;
 ``visible_box`` turns BOP's ``bbox_visib`` into the pixel-edge box ``[x1, y1, x2, y2]`` (``x2 = x + w + 1``).
 """
 
@@ -18,8 +18,8 @@ import numpy as np
 
 from hwangmod.bop import layout
 from hwangmod.bop.dataset import SceneData, dataset_classes, load_scene
-from hwangmod.classes import CLASS_ORDER, ClassMap
-from hwangmod.errors import HwangmodError
+from hwangmod.core.classes import CLASS_ORDER, ClassMap
+from hwangmod.core.errors import HwangmodError
 
 TRAIN, VAL = "train", "val"
 
@@ -82,7 +82,7 @@ def rgb_problem(path: Path) -> str | None:
     """Why an rgb file cannot be exported (missing, empty, truncated, a damaged PNG chunk, an unreadable
     header: :func:`hwangmod.bop.images.damage` and ``header_size``), or None."""
     from hwangmod.bop import images
-    from hwangmod.errors import FormatError
+    from hwangmod.core.errors import FormatError
 
     try:
         data = Path(path).read_bytes()
@@ -111,7 +111,7 @@ def export_class_names(classes: ClassMap) -> list[str]:
     """The class list an export writes, position = class index (YOLO ``cls``, COCO ``category_id - 1``).
 
     A citrus map (every class ripe or unripe: hwangmod's datasets, or a classes.json that says so) gives
-    :data:`~hwangmod.classes.CLASS_ORDER` whole (ripe 0, unripe 1, the paper's index, both listed even
+    :data:`~hwangmod.core.classes.CLASS_ORDER` whole (ripe 0, unripe 1, the paper's index, both listed even
     when one is absent). Otherwise the citrus classes present come first, in that order, then every other
     class by its smallest obj_id; an obj_id without a class is a class of its own named ``obj_XXXXXX``
     (:func:`hwangmod.bop.dataset.classes_for`), so a dataset without classes.json whose models are

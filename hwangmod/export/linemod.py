@@ -35,9 +35,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import images, jsonio
-from hwangmod.errors import FormatError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.errors import FormatError
 from hwangmod.export import common
 from hwangmod.export.masks import VisibleMasks
 

@@ -15,7 +15,7 @@ from pycocotools import mask as mask_util
 
 from hwangmod.bop import images, jsonio
 from hwangmod.bop.dataset import SceneData
-from hwangmod.errors import FormatError
+from hwangmod.core.errors import FormatError
 from hwangmod.export.common import Instance, visible_box
 
 

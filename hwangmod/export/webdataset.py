@@ -1,6 +1,6 @@
 """``hwangmod export webdataset``: each split as tar shards of ``shard_size`` samples (one sample per image),
 written with the standard library's tarfile in the WebDataset naming convention that
-:mod:`hwangmod.shards` defines (and reads back as BopDataset items).
+:mod:`hwangmod.export.webdataset_reader` defines (and reads back as BopDataset items).
 
 Every file is stored as its bytes in the dataset (no re-encoding), so a sample decodes to exactly the
 pixels BopDataset reads; the JSON member holds the image's scene_camera, scene_gt and scene_gt_info
@@ -16,10 +16,10 @@ import tarfile
 
 import numpy as np
 
-from hwangmod import shards
-from hwangmod.atomic import atomic_path, write_text_atomic
-from hwangmod.errors import HwangmodError
+from hwangmod.core.atomic import atomic_path, write_text_atomic
+from hwangmod.core.errors import HwangmodError
 from hwangmod.export import common
+from hwangmod.export import webdataset_reader as shards
 
 
 def _plain(v):

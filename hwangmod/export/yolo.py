@@ -19,10 +19,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import images
-from hwangmod.classes import CLASS_ORDER
-from hwangmod.errors import HwangmodError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.classes import CLASS_ORDER
+from hwangmod.core.errors import HwangmodError
 from hwangmod.export import common
 from hwangmod.export.masks import VisibleMasks
 from hwangmod.export.polygons import yolo_polygon

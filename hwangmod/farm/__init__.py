@@ -7,7 +7,7 @@ book-keeping under ``<out>/.hwangmod/`` and split finalisation (runner.py), the 
 executors (executors.py, the only module that imports ``dask``), ``hwangmod jobs status`` (status.py),
 ``hwangmod merge`` (merge.py) and their commands (cli.py).
 
-May import: the standard library, numpy, tqdm; hwangmod.errors, config, atomic, classes, geometry;
+May import: the standard library, numpy, tqdm; hwangmod.core.errors, config, atomic, classes, geometry;
 hwangmod.bop (every dataset file name, path, loader and writer comes from there: farm spells none);
 hwangmod.scene (presets, sampler, spec), hwangmod.annotate, and hwangmod.render lazily inside the runner
 (the renderer is chosen per job, so bpy loads only when a Cycles job runs). Only the top of the stack

@@ -32,10 +32,10 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-from hwangmod import effects
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import layout
-from hwangmod.errors import HwangmodError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.errors import HwangmodError
+from hwangmod.sensor import effects
 
 STATE_DIR = ".hwangmod"
 CLAIMS_DIR = "claims"

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 
 from hwangmod.bop.layout import CAMERA_JSON, MODEL_KINDS
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 COMMANDS = ("render", "jobs", "merge")
 

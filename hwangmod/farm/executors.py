@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from hwangmod.errors import HwangmodError, require
+from hwangmod.core.errors import HwangmodError, require
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.runner import RenderSummary, complete_scenes, finalize_job, peak_rss_mib, state_dir
 from hwangmod.farm.shards import shard_scenes

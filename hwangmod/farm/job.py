@@ -9,15 +9,15 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from hwangmod import effects
 from hwangmod.bop.layout import eval_models_beside
-from hwangmod.config import Field as F
-from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
-from hwangmod.errors import SpecError
+from hwangmod.core.config import Field as F
+from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
+from hwangmod.core.errors import SpecError
 from hwangmod.render.device import DEVICES as RENDER_DEVICES
 from hwangmod.render_settings import RENDER_QUALITY
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.spec import SamplingInputs
+from hwangmod.sensor import effects
 
 D435_FX = 615.0  # colour stream at 640x480
 # the RGB quality when neither the job nor its scene preset's [render] sets a key (see load_job)
@@ -79,7 +79,7 @@ SCHEMA = {
         "elevation_deg": F(float, 10.0),
     },
     # camera effects on the RGB only (sensor noise, exposure, white balance, vignetting, DoF, motion blur,
-    # JPEG quality), every one off by default: see hwangmod/effects.py
+    # JPEG quality), every one off by default: see hwangmod/sensor/effects.py
     "effects": effects.SCHEMA,
 }
 
@@ -101,7 +101,7 @@ class JobSpec:
         return Path(self.job["output"])
 
     def K(self):
-        from hwangmod.geometry import intrinsics
+        from hwangmod.core.geometry import intrinsics
 
         c = self.camera
         return intrinsics(c["fx"], c["fy"], c["cx"], c["cy"])

@@ -14,11 +14,11 @@ import os
 import shutil
 from pathlib import Path
 
-from hwangmod.atomic import copy_atomic, temp_path
 from hwangmod.bop import jsonio, layout
 from hwangmod.bop.dataset import dataset_classes, read_min_visib_fract, require_same_models, shared_files
 from hwangmod.bop.writer import write_split_files
-from hwangmod.errors import HwangmodError
+from hwangmod.core.atomic import copy_atomic, temp_path
+from hwangmod.core.errors import HwangmodError
 from hwangmod.farm.bookkeeping import scene_made_with, versions_differ
 
 

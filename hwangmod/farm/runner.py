@@ -33,20 +33,20 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod import effects
 from hwangmod.annotate.masks import DEFAULT_DELTA_MM, annotate_image
-from hwangmod.atomic import write_text_atomic
 from hwangmod.bop import jsonio, layout
 from hwangmod.bop.dataset import load_classes, save_scene_tracks
 from hwangmod.bop.writer import View, finalize_split, write_scene
-from hwangmod.classes import ClassMap
-from hwangmod.errors import HwangmodError, SpecError
+from hwangmod.core.atomic import write_text_atomic
+from hwangmod.core.classes import ClassMap
+from hwangmod.core.errors import HwangmodError, SpecError
+from hwangmod.core.geometry import model_to_camera
 from hwangmod.farm import bookkeeping as bk
 from hwangmod.farm.bookkeeping import STATE_DIR, state_dir  # noqa: F401  (their home; re-exported)
 from hwangmod.farm.job import JobSpec, load_job
 from hwangmod.farm.shards import shard_scenes
-from hwangmod.geometry import model_to_camera
 from hwangmod.scene.draws import stream_rng
+from hwangmod.sensor import effects
 
 TMP_PREFIX = ".tmp-"
 RUNNING_DIR = "running"
@@ -337,7 +337,7 @@ def _render_scene(k, spec, assets, renderer, split_dir: Path, summ, sample_scene
         summ.stages["render"] += time.perf_counter() - t - label_s
         summ.stages["label pass"] += label_s
         if spec.depth_noise["enabled"]:
-            from hwangmod.depth_noise import realsense_d435
+            from hwangmod.sensor.depth_noise import realsense_d435
 
             dn = {k2: v for k2, v in spec.depth_noise.items() if k2 != "enabled"}
             p["depth_noisy_mm"] = realsense_d435(p["depth_mm"], spec.camera["fx"],

@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import re
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 _SHARD_RE = re.compile(r"^\s*(\d+)\s*/\s*(\d+)\s*$")
 

@@ -8,7 +8,7 @@ procedural meshes (procedural.py), the repository's default meshes (assets.py) a
 (cli.py).
 
 May import: the standard library, numpy, scipy, trimesh, pymeshlab and fast-simplification (the last
-two lazily, so importing hwangmod.mesh stays light); hwangmod.errors, geometry, classes; hwangmod.bop
+two lazily, so importing hwangmod.mesh stays light); hwangmod.core.errors, geometry, classes; hwangmod.bop
 for the BOP model PLY (bop/ply.py: MeshData, writing, strict reading), models_info JSON and every file
 or folder name (bop/layout.py). Not scene/, render/ or farm/: they use meshes, never the reverse.
 """

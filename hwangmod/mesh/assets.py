@@ -18,7 +18,7 @@ from pathlib import Path
 from hwangmod.bop.jsonio import load_models_info, save_json, save_models_info
 from hwangmod.bop.layout import CLASSES_JSON, MODEL_KINDS, DatasetLayout
 from hwangmod.bop.ply import MeshData, read_ply_strict, write_bop_ply
-from hwangmod.classes import CLASS_NAMES, RIPE, UNRIPE
+from hwangmod.core.classes import CLASS_NAMES, RIPE, UNRIPE
 from hwangmod.mesh import procedural
 
 N_LEAVES = 4

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from hwangmod.bop.layout import MODEL_KINDS
-from hwangmod.errors import HwangmodError, MeshError
+from hwangmod.core.errors import HwangmodError, MeshError
 
 _MODELS, _EVAL = MODEL_KINDS[0], MODEL_KINDS[1]
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.bop.ply import MeshData
-from hwangmod.errors import MeshError
+from hwangmod.core.errors import MeshError
 
 SUPPORTED = (".ply", ".obj", ".stl")
 

@@ -15,7 +15,7 @@ from scipy.spatial import cKDTree
 from hwangmod.bop.jsonio import load_models_info, save_models_info
 from hwangmod.bop.layout import MODELS, MODELS_EVAL, MODELS_INFO, DatasetLayout, model_name
 from hwangmod.bop.ply import MeshData, vertex_normals, write_bop_ply
-from hwangmod.errors import MeshError
+from hwangmod.core.errors import MeshError
 from hwangmod.mesh.info import model_info
 from hwangmod.mesh.io import load_mesh
 

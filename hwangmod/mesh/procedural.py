@@ -14,9 +14,9 @@ import colorsys
 import numpy as np
 from scipy.spatial import cKDTree
 
-from hwangmod import exact
 from hwangmod.bop.ply import MeshData, vertex_normals
-from hwangmod.geometry import random_rotation
+from hwangmod.core import exact
+from hwangmod.core.geometry import random_rotation
 
 
 def _icosphere(subdivisions: int):

@@ -7,8 +7,8 @@ transformation loss), augment.py (6D and colour augmentation), train.py, predict
 package's Trainer and predict_split to the model-agnostic :func:`hwangmod.e2e.run_e2e`). docs/trainer.md
 says what differs from the paper and why.
 
-Units: poses in mm (model -> OpenCV camera), boxes [x1, y1, x2, y2] px (:mod:`hwangmod.boxes`). May import
-torch, numpy, OpenCV, hwangmod.boxes / geometry / atomic / bop / data / e2e and hwangmod.evaluate
+Units: poses in mm (model -> OpenCV camera), boxes [x1, y1, x2, y2] px (:mod:`hwangmod.core.boxes`). May import
+torch, numpy, OpenCV, hwangmod.core.boxes / geometry / atomic / bop / data / e2e and hwangmod.evaluate
 (models, results files); nothing outside pose/ imports it but hwangmod.cli. Besides this package only
 ``hwangmod.data.BopDataset.to_torch`` touches torch, on request.
 """

@@ -5,7 +5,7 @@ predict_split (pose imports e2e; e2e never imports pose).
 
 Thin: parse, call :mod:`hwangmod.pose` / :mod:`hwangmod.e2e`, print, return the exit code. This module
 imports no torch at import time (building the parser must stay cheap): the run functions check the extra
-with :func:`hwangmod.errors.require` and import the torch modules inside.
+with :func:`hwangmod.core.errors.require` and import the torch modules inside.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import json
 import sys
 from pathlib import Path
 
-from hwangmod.errors import HwangmodError, require
+from hwangmod.core.errors import HwangmodError, require
 
 
 def add_parser(sub) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 MM_PER_INPUT_UNIT = 1000.0  # depth channel in metres
 

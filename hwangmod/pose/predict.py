@@ -22,11 +22,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.errors import require
+from hwangmod.core.errors import require
 
 torch = require("torch", "train")
 
-from hwangmod.geometry import scale_intrinsics  # noqa: E402
+from hwangmod.core.geometry import scale_intrinsics  # noqa: E402
 from hwangmod.pose.depth_fit import fit_translation  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
 from hwangmod.pose.inputs import network_input  # noqa: E402
@@ -122,8 +122,8 @@ def predict_split(run, dataset, split: str, out_csv, threads: int = 1, min_score
                   progress: bool = True, depth_fit: bool | None = None, scenes=None, device: str = "cpu") -> dict:
     """Write BOP19 results for every image of a split (or of ``scenes``); returns {images, detections, fps}.
     ``depth_fit`` None: refit t from depth for rgbd models only; True: for any model (reads depth); False: never."""
-    from hwangmod.atomic import write_text_atomic
     from hwangmod.bop import images, jsonio, layout
+    from hwangmod.core.atomic import write_text_atomic
     from hwangmod.data import depth_path
     from hwangmod.evaluate.results import predict_info_path, save_results
 

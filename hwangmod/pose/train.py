@@ -4,7 +4,7 @@ Targets (network input coordinates, stride 8): each fruit with visib_fract >= ``
 centre (u, v) = π(t) lies in the image owns the cell containing it. The class heatmap is a Gaussian
 around that cell (peak 1); at the cell: box = log of the distances from the cell centre to the edges of
 the projected model box (in cells), offset = (u, v)/8 − cell centre, log depth = log(t_z / 1000 mm),
-and the GT pose for the transformation loss. The box is :func:`hwangmod.boxes.projected_box` ([x1, y1,
+and the GT pose for the transformation loss. The box is :func:`hwangmod.core.boxes.projected_box` ([x1, y1,
 x2, y2] over the projected points' pixel centres, points behind the camera dropped), the same box the
 evaluators and the tracker use.
 Loss = focal(heatmap) + box + 5·(offset + log depth) + transformation loss / diameter.
@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.atomic import atomic_path, write_text_atomic
 from hwangmod.bop.dataset import dataset_classes
-from hwangmod.boxes import projected_box
-from hwangmod.classes import class_index, class_obj_ids
-from hwangmod.errors import HwangmodError, require
-from hwangmod.geometry import project_cam
+from hwangmod.core.atomic import atomic_path, write_text_atomic
+from hwangmod.core.boxes import projected_box
+from hwangmod.core.classes import class_index, class_obj_ids
+from hwangmod.core.errors import HwangmodError, require
+from hwangmod.core.geometry import project_cam
 
 torch = require("torch", "train")
 

@@ -1,6 +1,6 @@
 """Build a Blender scene from a SceneSpec and render every view (Cycles, CPU, persistent data).
 
-Units: the spec is in mm; Blender works in metres — :data:`hwangmod.geometry.M_PER_MM` converts, here
+Units: the spec is in mm; Blender works in metres — :data:`hwangmod.core.geometry.M_PER_MM` converts, here
 only. Mesh data is scaled to metres once, so object matrices carry no scale for fruit (BOP poses stay pure
 rotations). Index pass: the ids of :mod:`hwangmod.scene.spec` (fruit ``FRUIT_ID0 + gt_id``, occluders
 ``OCCLUDER_ID0 + j``, dome ``DOME_ID``, sky 0). Reads only the spec (never the sampler) and the meshes.
@@ -15,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod.errors import require
-from hwangmod.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
+from hwangmod.core.errors import require
+from hwangmod.core.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
 from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render import materials, vegetation, world
 from hwangmod.render.device import select_device
@@ -32,7 +32,7 @@ def _bpy():
         try:
             import bpy  # noqa: F401
         except ImportError:
-            from hwangmod.errors import HwangmodError
+            from hwangmod.core.errors import HwangmodError
 
             raise HwangmodError("bpy cannot be imported after pymeshlab in one process (both bundle Embree): "
                                 "import bpy first, or run mesh preparation and rendering separately") from None

@@ -16,7 +16,7 @@ import re
 import sys
 import tempfile
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 DEVICES = ("auto", "cpu", "cuda", "optix")
 AUTO_ORDER = ("OPTIX", "CUDA")

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.errors import FormatError
-from hwangmod.geometry import MM_PER_M
+from hwangmod.core.errors import FormatError
+from hwangmod.core.geometry import MM_PER_M
 
 BACKGROUND_DEPTH_M = 1e9  # Cycles writes 1e10 where a ray escapes
 

@@ -46,7 +46,7 @@ def psnr(test, ref, mask=None) -> float:
 
 def ssim(test, ref, mask=None) -> float:
     """Mean SSIM (scikit-image's Gaussian-window form, colour channels averaged) over ``mask`` or all pixels."""
-    from hwangmod.errors import require
+    from hwangmod.core.errors import require
 
     structural_similarity = require("skimage.metrics", "dev").structural_similarity
     t, r, mask = _check(test, ref, mask)

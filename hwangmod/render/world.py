@@ -103,7 +103,7 @@ _DECODED: set[str] = set()  # maps fully decoded once in this process
 def decode_check(path) -> None:
     """Decode the whole map once (OpenEXR / OpenCV) before Blender sees it: Blender 5.0.1 crashes
     (SIGSEGV) on a truncated EXR whose header reads; FormatError naming the file instead."""
-    from hwangmod.errors import FormatError
+    from hwangmod.core.errors import FormatError
 
     path = str(path)
     if path in _DECODED:
@@ -152,7 +152,7 @@ class _Quiet:
 
 def load_hdri(bpy, path):
     """The environment map as a Blender image; HwangmodError naming the file when it cannot be decoded."""
-    from hwangmod.errors import FormatError
+    from hwangmod.core.errors import FormatError
 
     decode_check(path)
     try:

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from hwangmod import exact
 from hwangmod.bop.dataset import load_models
 from hwangmod.bop.layout import model_name
 from hwangmod.bop.ply import MeshData, read_ply_strict
-from hwangmod.errors import FormatError, SpecError
+from hwangmod.core import exact
+from hwangmod.core.errors import FormatError, SpecError
 
 
 @dataclass

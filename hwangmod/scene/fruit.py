@@ -10,7 +10,7 @@ A fruit's class is drawn from the preset's ``classes`` / ``class_weights`` on th
 two-model folder keeps its poses and masks.
 
 Ripeness: a ripe fruit draws r uniformly in ``ripeness_ripe``, an unripe one in ``ripeness_unripe``; the
-class is the one r implies, ``r >= ripeness_threshold`` -> ripe (:func:`hwangmod.classes.ripeness_class`),
+class is the one r implies, ``r >= ripeness_threshold`` -> ripe (:func:`hwangmod.core.classes.ripeness_class`),
 so the ranges must lie on their side of the threshold.
 
 Preset keys (``[fruit]``), besides placement:
@@ -34,10 +34,10 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.bop.dataset import load_classes
-from hwangmod.classes import CLASS_ORDER, DEFAULT_CLASSES
-from hwangmod.config import Field as F
-from hwangmod.config import non_negative, positive, unit_interval
-from hwangmod.errors import SpecError
+from hwangmod.core.classes import CLASS_ORDER, DEFAULT_CLASSES
+from hwangmod.core.config import Field as F
+from hwangmod.core.config import non_negative, positive, unit_interval
+from hwangmod.core.errors import SpecError
 from hwangmod.scene.draws import count_check, stream_rng, uniform
 
 BUMP_STRENGTH = (0.05, 0.3)  # peel bump strength range

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod import exact
-from hwangmod.config import Field as F
-from hwangmod.config import non_negative, positive
-from hwangmod.errors import SpecError
+from hwangmod.core import exact
+from hwangmod.core.config import Field as F
+from hwangmod.core.config import non_negative, positive
+from hwangmod.core.errors import SpecError
 from hwangmod.scene.draws import count, count_check, pick, uniform
 
 POINT_LIGHT_DIST_MM = (400, 900)  # point lights: distance from the centroid
@@ -101,7 +101,7 @@ def hdri_files(folder) -> list[Path]:
 
 def check_hdri(path) -> tuple[int, int]:
     """Read an environment map's header -> (width, height); FormatError naming the file when unreadable."""
-    from hwangmod.errors import FormatError
+    from hwangmod.core.errors import FormatError
 
     path = Path(path)
     try:
@@ -124,7 +124,7 @@ def check_hdri(path) -> tuple[int, int]:
 
 def _hdr_size(head: bytes) -> tuple[int, int]:
     """The size in a Radiance .hdr header (``#?RADIANCE`` ... blank line ... ``-Y h +X w``)."""
-    from hwangmod.errors import HwangmodError
+    from hwangmod.core.errors import HwangmodError
 
     if not (head.startswith(b"#?RADIANCE") or head.startswith(b"#?RGBE")):
         raise HwangmodError("no Radiance header (#?RADIANCE)")

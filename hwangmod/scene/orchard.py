@@ -21,11 +21,11 @@ import dataclasses
 
 import numpy as np
 
-from hwangmod import exact
-from hwangmod.config import Field as F
-from hwangmod.errors import HwangmodError
-from hwangmod.geometry import look_at, project_cam, rot_about
-from hwangmod.raster import rasterize
+from hwangmod.core import exact
+from hwangmod.core.config import Field as F
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import look_at, project_cam, rot_about
+from hwangmod.core.raster import rasterize
 from hwangmod.scene import tree
 from hwangmod.scene.assets import inside_hull, shapes_collide
 from hwangmod.scene.draws import count, count_check, pick, scene_rng, stream_rng, uniform
@@ -89,7 +89,7 @@ ORCHARD_SCHEMA = {
 
 def check_preset(p: dict, path) -> None:
     """Cross-field checks of the [tree] section (SpecError naming the key)."""
-    from hwangmod.errors import SpecError
+    from hwangmod.core.errors import SpecError
 
     t = p["tree"]
     if t["trunk_height_mm"][1] >= t["height_mm"][0] / 2:

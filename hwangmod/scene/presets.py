@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hwangmod.config import Field as F
-from hwangmod.config import load_toml, non_negative, positive, unit_interval, validate
-from hwangmod.errors import SpecError
+from hwangmod.core.config import Field as F
+from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
+from hwangmod.core.errors import SpecError
 from hwangmod.render_settings import RENDER_QUALITY
 from hwangmod.scene import fruit, lights, orchard
 from hwangmod.scene.draws import count_check

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hwangmod import exact
 from hwangmod.bop.layout import model_name
-from hwangmod.errors import HwangmodError
-from hwangmod.geometry import camera_centre, look_at, random_rotation, rot_about, scale_intrinsics, transform
-from hwangmod.raster import rasterize
+from hwangmod.core import exact
+from hwangmod.core.errors import HwangmodError
+from hwangmod.core.geometry import camera_centre, look_at, random_rotation, rot_about, scale_intrinsics, transform
+from hwangmod.core.raster import rasterize
 from hwangmod.scene.assets import SceneAssets, Shape, shapes_collide
 from hwangmod.scene.draws import count, pick, scene_rng, stream_rng, uniform
 from hwangmod.scene.fruit import FruitKinds

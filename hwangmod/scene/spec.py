@@ -15,7 +15,7 @@ Index-pass ids (the instance image every renderer produces): 0 = sky / nothing, 
 :class:`SamplingInputs` is what the sampler needs from a job (the job spec produces it with
 ``JobSpec.sampling()``); the sampler reads nothing else from the job.
 
-This module may import numpy, hwangmod.geometry and hwangmod.bop (JSON I/O); no bpy, no sampler.
+This module may import numpy, hwangmod.core.geometry and hwangmod.bop (JSON I/O); no bpy, no sampler.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Literal, NotRequired, TypedDict
 import numpy as np
 
 from hwangmod.bop.jsonio import load_json, save_json, to_plain
-from hwangmod.geometry import model_to_camera, transform
+from hwangmod.core.geometry import model_to_camera, transform
 from hwangmod.index_pass import DOME_ID, FRUIT_ID0, OCCLUDER_ID0, SKY_ID, fruit_index  # noqa: F401 (the spec's ids)
 
 SPEC_VERSION = 1
@@ -154,7 +154,7 @@ class Background(TypedDict):
 
 class View(TypedDict):
     """One image (im_id order): the camera pose, Cycles' seed for it and, when the job has camera effects
-    on, the effect parameters drawn for the image (:func:`hwangmod.effects.sample_effects`: e.g.
+    on, the effect parameters drawn for the image (:func:`hwangmod.sensor.effects.sample_effects`: e.g.
     ``exposure_ev``, ``wb_gains`` [R, G, B], ``vignetting_corner``, ``full_well_e``/``read_noise_e`` (electrons),
     ``noise_seed``, ``dof`` {focal_length_mm, f_number, focus_mm}, ``shutter`` (fraction of the frame
     interval), ``jpeg_quality``); written by the runner after rendering, absent when every effect is off."""

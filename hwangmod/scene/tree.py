@@ -27,8 +27,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from hwangmod import exact
 from hwangmod.bop.ply import MeshData
+from hwangmod.core import exact
 
 TREE_VERSION = 1
 TRUNK_SINK_MM = 60.0

@@ -5,13 +5,13 @@ and drawing (:mod:`hwangmod.track.run`), the ``hwangmod track`` command (:mod:`h
 published SORT operation for operation that every path is held to (:mod:`hwangmod.track.reference`), and
 MOT15-like test sequences (:mod:`hwangmod.track.synthetic`).
 
-Boxes are [x1, y1, x2, y2] px (:mod:`hwangmod.boxes`), translations camera-frame mm. May import numpy,
-scipy, the standard library (ctypes and the C compiler for the kernel), hwangmod.boxes, hwangmod.classes,
-hwangmod.errors, hwangmod.atomic, hwangmod.bop and hwangmod.evaluate (ground truth, MOT files); evaluate
+Boxes are [x1, y1, x2, y2] px (:mod:`hwangmod.core.boxes`), translations camera-frame mm. May import numpy,
+scipy, the standard library (ctypes and the C compiler for the kernel), hwangmod.core.boxes, hwangmod.core.classes,
+hwangmod.core.errors, hwangmod.core.atomic, hwangmod.bop and hwangmod.evaluate (ground truth, MOT files); evaluate
 never imports track.
 """
 
-from hwangmod.lazy import lazy_exports
+from hwangmod.core.lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, {
     "HarvestPlanner": "harvest", "plan_frame": "harvest",

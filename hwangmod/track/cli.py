@@ -6,7 +6,7 @@ Thin: parse, call :mod:`hwangmod.track.run`, print, return the exit code. Librar
 
 from __future__ import annotations
 
-from hwangmod.errors import HwangmodError
+from hwangmod.core.errors import HwangmodError
 
 
 def add_parser(sub) -> None:

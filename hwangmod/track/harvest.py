@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hwangmod.classes import HARVEST_RANGE_MM, RIPE
+from hwangmod.core.classes import HARVEST_RANGE_MM, RIPE
 
 NO_FRUIT, GREEN, HARVEST, NAVIGATION = "no fruit", "green class", "harvest", "navigation"
 

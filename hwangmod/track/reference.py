@@ -24,7 +24,7 @@ Faithful to the published code, operation for operation, so that its speed is up
   ``import lap`` on every call and falls back to scipy when it is missing; here scipy's
   ``linear_sum_assignment`` is called directly (the same assignment without the failed import).
 
-It shares no code with the production path: :func:`iou_batch` is not :func:`hwangmod.boxes.iou_matrix`,
+It shares no code with the production path: :func:`iou_batch` is not :func:`hwangmod.core.boxes.iou_matrix`,
 and the filter is the full 7x7 one, so a bug in the shared box code or the block-diagonal filter cannot hide
 in both. :class:`LeanKalmanFilter` is the same arithmetic without filterpy's copies (an earlier, faster
 baseline, kept for comparison). Boxes are [x1, y1, x2, y2] px. Imports numpy and scipy only.

@@ -23,9 +23,9 @@ import numpy as np
 
 from hwangmod.bop import layout
 from hwangmod.bop.dataset import load_scene_tracks
-from hwangmod.boxes import projected_box
-from hwangmod.classes import HARVEST_RANGE_MM
-from hwangmod.errors import HwangmodError
+from hwangmod.core.boxes import projected_box
+from hwangmod.core.classes import HARVEST_RANGE_MM
+from hwangmod.core.errors import HwangmodError
 from hwangmod.evaluate.data import SplitGT
 from hwangmod.evaluate.mot import gt_tracks, mot_path, read_mot, write_mot  # noqa: F401  (read_mot: API)
 from hwangmod.track.harvest import HarvestPlanner

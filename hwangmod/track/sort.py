@@ -24,8 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from hwangmod.boxes import _TINY, iou_matrix
-from hwangmod.errors import HwangmodError
+from hwangmod.core.boxes import _TINY, iou_matrix
+from hwangmod.core.errors import HwangmodError
 
 # filterpy's matrices as SORT sets them. F couples (u, u̇), (v, v̇), (s, ṡ); H observes u, v, s, r; P0, Q, R
 # are diagonal. So P stays block-diagonal: a 2x2 block for (u, u̇), the same for (v, v̇) (identical noise,

@@ -2,7 +2,7 @@
 
 Owns the checks (docs/validate.md lists each with an example) and nothing else: file names, JSON
 loading and the format's rules come from :mod:`hwangmod.bop`; boxes and projection from
-:mod:`hwangmod.boxes` / :mod:`hwangmod.geometry`. May import hwangmod.bop, boxes, geometry, errors and
+:mod:`hwangmod.core.boxes` / :mod:`hwangmod.core.geometry`. May import hwangmod.bop, boxes, geometry, errors and
 (lazily, for model statistics) hwangmod.mesh.info; never render/, pose/ or farm/.
 
 Modules, in check order:
@@ -28,7 +28,7 @@ datasets to the BOP format's and its toolkit's (docs/validate.md has the table).
 Exit codes of the command: 0 clean (no errors), 1 errors found, 2 the command could not run.
 """
 
-from hwangmod.lazy import lazy_exports
+from hwangmod.core.lazy import lazy_exports
 
 __getattr__, __dir__ = lazy_exports(__name__, {
     "ERROR": "report", "WARNING": "report", "Finding": "report", "Report": "report",

@@ -3,7 +3,7 @@
 For each instance the model is rasterised once on the BOP toolkit's 3W x 3H canvas (image pixel (0, 0)
 is canvas pixel (W, H)), but only over the projected box of the model plus a 2 px margin, clipped to the
 canvas. The rasteriser is the validator's own scanline one (:mod:`hwangmod.validate.spans`): the
-convention of :mod:`hwangmod.raster` (OpenCV pixel centres; the test suite checks that both agree pixel
+convention of :mod:`hwangmod.core.raster` (OpenCV pixel centres; the test suite checks that both agree pixel
 for pixel), an independent computation of what the writer produced with it, and fast enough for every
 image (the barycentric rasteriser costs ~10 ms per 640x480 fruit). That one raster (silhouette and
 planar depth, mm) feeds every rule here; the box is derived here, from the projected vertices.
@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hwangmod.geometry import project_cam, transform
+from hwangmod.core.geometry import project_cam, transform
 from hwangmod.validate.context import ImageContext, Instance, ModelData
 from hwangmod.validate.spans import raster_box
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.bop import jsonio
-from hwangmod.errors import FormatError
+from hwangmod.core.errors import FormatError
 from hwangmod.validate.context import Instance, SceneContext
 
 TOOLKIT_IGNORE_VISIB = 0.1  # calc_gt_coco.py: "ignore" = visib_fract < 0.1

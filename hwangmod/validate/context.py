@@ -9,7 +9,7 @@
 * :class:`Instance` — one GT instance of an image: pose, gt_info record, both masks and their boxes.
 
 Units as in the BOP files: mm, OpenCV camera frame, pixel centres at integer coordinates. Boxes are
-inclusive ``(x1, y1, x2, y2)`` (:func:`hwangmod.boxes.mask_bbox`), None for an empty mask.
+inclusive ``(x1, y1, x2, y2)`` (:func:`hwangmod.core.boxes.mask_bbox`), None for an empty mask.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import numpy as np
 
 from hwangmod.bop.dataset import SceneData
 from hwangmod.bop.layout import SceneLayout
-from hwangmod.classes import ClassMap
+from hwangmod.core.classes import ClassMap
 from hwangmod.validate.report import Finding, Sink
 
 

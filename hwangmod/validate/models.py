@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from hwangmod.bop import jsonio, layout
-from hwangmod.errors import FormatError, MeshError
+from hwangmod.core.errors import FormatError, MeshError
 from hwangmod.validate.context import ModelData
 from hwangmod.validate.report import Sink
 from hwangmod.validate.spans import orientation

@@ -10,11 +10,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod import boxes
 from hwangmod.bop import images, layout
 from hwangmod.bop.gt_info import NO_BBOX
-from hwangmod.errors import FormatError
-from hwangmod.geometry import project_cam, transform
+from hwangmod.core import boxes
+from hwangmod.core.errors import FormatError
+from hwangmod.core.geometry import project_cam, transform
 from hwangmod.validate import amodal
 from hwangmod.validate.context import ImageContext, Instance, SceneContext
 from hwangmod.validate.report import Sink

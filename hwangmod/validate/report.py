@@ -9,7 +9,7 @@ A damaged file is listed once: :meth:`Sink.file_error` reports each file's integ
 finding (the tail check, the pixel checks and the full decode may each meet it; their diagnoses are
 joined with "; ", a repeated one dropped).
 :meth:`Sink.tally` counts an event per key over a scene (cheap to ship back from a worker); the runner
-sums the tallies of a split into one finding each. Imports only the standard library and hwangmod.errors.
+sums the tallies of a split into one finding each. Imports only the standard library and hwangmod.core.errors.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from hwangmod.errors import FormatError
+from hwangmod.core.errors import FormatError
 
 ERROR, WARNING, NOTE = "error", "warning", "note"
 DECODE_SAMPLE = 32  # images per split whose files are fully decoded by default (here: light for the CLI)

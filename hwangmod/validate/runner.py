@@ -19,7 +19,7 @@ from pathlib import Path
 from hwangmod.bop import jsonio, layout
 from hwangmod.bop.dataset import load_min_visib_fract, load_scene
 from hwangmod.bop.provenance import dataset_by_hwangmod
-from hwangmod.errors import FormatError, HwangmodError
+from hwangmod.core.errors import FormatError, HwangmodError
 from hwangmod.validate import coco, files, notes, pixels, scene_json, split
 from hwangmod.validate.context import RunContext, SceneContext, SceneResult
 from hwangmod.validate.models import check_models
@@ -150,7 +150,7 @@ def _classes(root, infos, sink: Sink, exact: bool):
     default names are used). In another tool's dataset an obj_id that classes.json leaves out is a class
     of its own (a warning says so)."""
     from hwangmod.bop.dataset import classes_for, unmapped_obj_ids
-    from hwangmod.classes import as_class_map
+    from hwangmod.core.classes import as_class_map
 
     try:
         cm = classes_for(root, sorted(infos), exact)

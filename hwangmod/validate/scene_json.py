@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.bop import layout, rotations
-from hwangmod.classes import as_class_map
-from hwangmod.geometry import rotation_angle_deg
+from hwangmod.core.classes import as_class_map
+from hwangmod.core.geometry import rotation_angle_deg
 from hwangmod.validate.context import SceneContext
 from hwangmod.validate.report import short
 

@@ -1,6 +1,6 @@
 """The validator's own scanline rasteriser: silhouette and planar depth of one mesh over a pixel box.
 
-An independent oracle for the writer's amodal masks (which come from :mod:`hwangmod.raster`): the same
+An independent oracle for the writer's amodal masks (which come from :mod:`hwangmod.core.raster`): the same
 pixel-centre convention (pixel (i, j) samples the image point (u, v) = (i, j), OpenCV; a pixel belongs
 to a triangle when its centre lies inside or on an edge; triangles with a vertex at z <= near and
 zero-area triangles are skipped), computed differently: each triangle is cut into horizontal spans (the
@@ -41,7 +41,7 @@ def _max3(a, b, c):
 
 def raster_box(uv, z, faces, width: int, height: int, near: float = 1e-6, cull: int = 0) -> np.ndarray:
     """Planar depth (height, width) float64 of the nearest surface, 0 where the mesh covers no pixel
-    centre. ``uv`` (N, 2): the vertices projected into this box's pixels (:func:`hwangmod.geometry.project_cam`
+    centre. ``uv`` (N, 2): the vertices projected into this box's pixels (:func:`hwangmod.core.geometry.project_cam`
     with the principal point shifted by the box origin); ``z`` (N,): their camera-frame depth; ``faces``
     (M, 3) vertex indices.
 

@@ -9,7 +9,7 @@ then disagrees with the validator instead of reproducing itself. Only the files'
   ``visib_fract > 0``; a class is flagged in an image when at least one of its instances is visible; one
   column per class of the dataset's class map (classes.json), holding every obj_id of that class;
 * summary, per class: the [scene_id, im_id] pairs it is visible in, their number, its instances, its
-  fully hidden instances (``visib_fract == 0``), its name (hwangmod.classes), plus the threshold;
+  fully hidden instances (``visib_fract == 0``), its name (hwangmod.core.classes), plus the threshold;
 * test targets (the toolkit's ``enumerate_test_targets.py``): one bop19 entry per (scene, image, obj_id)
   with ``inst_count`` = instances of ``visib_fract >= 0.1`` (none: no entry); bop24 lists the images
   with at least one bop19 entry.
@@ -22,8 +22,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from hwangmod.bop import jsonio, layout, valid_poses
-from hwangmod.classes import as_class_map
-from hwangmod.errors import FormatError
+from hwangmod.core.classes import as_class_map
+from hwangmod.core.errors import FormatError
 from hwangmod.validate.context import RunContext, SceneContext
 from hwangmod.validate.report import Sink
 

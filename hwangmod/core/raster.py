@@ -4,14 +4,14 @@ Pixel (i, j) samples the image point (u, v) = (i, j) exactly, the OpenCV pixel-c
 Blender's camera reproduces (DESIGN.md), so a rasterised silhouette equals the renderer's index pass.
 Meshes are given in the camera frame (OpenCV, any length unit, z > 0 in front). 1/z is interpolated
 (affine in screen space), so depth is exact planar Z on every pixel a triangle covers. Vertices are
-projected with :func:`hwangmod.geometry.project_cam`, so projected boxes and silhouettes agree to the bit.
+projected with :func:`hwangmod.core.geometry.project_cam`, so projected boxes and silhouettes agree to the bit.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.geometry import project_cam
+from hwangmod.core.geometry import project_cam
 
 CHUNK = 2_000_000  # candidate (triangle, pixel) pairs per batch: bounds memory
 

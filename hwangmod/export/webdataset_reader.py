@@ -29,8 +29,8 @@ import cv2
 import numpy as np
 
 from hwangmod.bop.images import decode
+from hwangmod.core.errors import FormatError, HwangmodError
 from hwangmod.data import build_item, class_filter, is_empty, keep_instances, resize_rgb, to_torch
-from hwangmod.errors import FormatError, HwangmodError
 
 INDEX = "shards.json"
 RGB, DEPTH, MASK, MASK_VISIB, LABELS = "rgb", "depth", "mask", "mask_visib", "json"
@@ -159,7 +159,7 @@ class ShardDataset:
     def torch(self, tensors: bool = True):
         """This dataset as a ``torch.utils.data.IterableDataset``; with DataLoader workers each worker reads
         every n-th shard. ``tensors``: items through :func:`hwangmod.data.to_torch`."""
-        from hwangmod.errors import require
+        from hwangmod.core.errors import require
 
         torch = require("torch", "train")
         outer = self

@@ -9,14 +9,14 @@ Training code gets pixel-edge boxes from :class:`hwangmod.data.BopDataset` (``[x
 of the BOP box, so they scale exactly when the image is resized); that is the one other convention.
 File formats convert at their edge: BOP's ``bbox_obj``/``bbox_visib`` are ``[x, y, x2 - x1, y2 - y1]``
 (:func:`to_bop_xywh`), COCO's ``bbox`` adds one pixel (:func:`to_coco_xywh`). Imports numpy and
-hwangmod.geometry only, so every layer may use it.
+hwangmod.core.geometry only, so every layer may use it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.geometry import project, project_cam
+from hwangmod.core.geometry import project, project_cam
 
 _TINY = np.finfo(float).tiny
 NEAR = 1e-6  # camera-frame z (any length unit) at or below which a point is behind the camera

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hwangmod import exact
+from hwangmod.core import exact
 
 
 def _rotation():
@@ -30,7 +30,7 @@ CV_FROM_BLENDER_CAM = np.diag([1.0, -1.0, -1.0])
 
 
 def rotmat_from_axis_angle(aa) -> np.ndarray:
-    """Axis-angle vector (radians x unit axis) -> 3x3 rotation matrix (Rodrigues, in :mod:`hwangmod.exact`'s
+    """Axis-angle vector (radians x unit axis) -> 3x3 rotation matrix (Rodrigues, in :mod:`hwangmod.core.exact`'s
     machine-independent arithmetic)."""
     aa = np.asarray(aa, float)
     angle = exact.norm(aa)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from hwangmod.errors import SpecError
+from hwangmod.core.errors import SpecError
 
 
 @dataclass(frozen=True)

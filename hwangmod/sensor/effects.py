@@ -49,10 +49,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from hwangmod import exact
-from hwangmod.config import Field as F
-from hwangmod.config import non_negative, positive, unit_interval
-from hwangmod.errors import SpecError
+from hwangmod.core import exact
+from hwangmod.core.config import Field as F
+from hwangmod.core.config import non_negative, positive, unit_interval
+from hwangmod.core.errors import SpecError
 
 D435_COLOUR_FOCAL_MM = 1.88
 D435_COLOUR_F_NUMBER = 2.0
