@@ -13,9 +13,9 @@ from hwangmod.bop import jsonio, layout
 from hwangmod.cli import main
 from hwangmod.farm.job import load_job
 from hwangmod.farm.runner import render_job
-from hwangmod.index_pass import OCCLUDER_ID0, fruit_index
 from hwangmod.scene import tree
 from hwangmod.scene.assets import load_assets
+from hwangmod.scene.index_pass import OCCLUDER_ID0, fruit_index
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.sampler import sample_scene
 from hwangmod.scene.spec import load_spec, posed_meshes, save_spec

@@ -11,8 +11,8 @@ from hwangmod.bop import layout
 from hwangmod.cli import main
 from hwangmod.farm.job import QUALITY_DEFAULTS, load_job
 from hwangmod.farm.runner import render_job
-from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render.quality import cheapest, fruit_mask, psnr, ssim
+from hwangmod.scene.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.scene.presets import load_preset
 
 skimage_metrics = pytest.importorskip("skimage.metrics")

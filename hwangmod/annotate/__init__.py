@@ -7,4 +7,4 @@ UI (``annotate ui``: session.py the API's logic, modelview.py the model pane's r
 the HTTP server, static/ the page).
 
 May import: numpy, OpenCV, scipy (lazily), the standard library's http.server, hwangmod.core.geometry, hwangmod.core.raster, hwangmod.bop, hwangmod.core.errors (and
-hwangmod.compose for the commands in cli.py) — never scene/, render/ or farm/ (farm/runner.py calls into annotate, not the other way)."""
+hwangmod.compose for the commands in cli.py) — never scene/ (its index-pass ids, scene/index_pass.py, aside), render/ or farm/ (farm/runner.py calls into annotate, not the other way)."""

@@ -25,7 +25,7 @@ from hwangmod.bop.writer import Instance
 from hwangmod.core.boxes import projected_box_cam
 from hwangmod.core.geometry import transform
 from hwangmod.core.raster import rasterize, silhouette
-from hwangmod.index_pass import fruit_index
+from hwangmod.scene.index_pass import fruit_index
 
 VISIBILITY_MODES = ("instance", "depth_test")
 DEFAULT_DELTA_MM = 15.0  # the toolkit's depth-test tolerance
@@ -80,6 +80,6 @@ def annotate_image(K, width: int, height: int, poses, models, index, depth_mm, v
 
 def label_poses(K, width: int, height: int, poses, models):
     """The real-image path's passes: the labelled fruit rasterised at their poses (no other surface is
-    known). -> (depth_mm (H,W), index (H,W)) in the renderer's conventions (:mod:`hwangmod.index_pass`)."""
+    known). -> (depth_mm (H,W), index (H,W)) in the renderer's conventions (:mod:`hwangmod.scene.index_pass`)."""
     meshes = [(transform(R, t, models[o].vertices), models[o].faces) for o, R, t in poses]
     return rasterize(K, width, height, meshes, ids=[fruit_index(g) for g in range(len(poses))])

@@ -14,8 +14,8 @@ from hwangmod.core.config import Field as F
 from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.core.errors import SpecError
 from hwangmod.render.device import DEVICES as RENDER_DEVICES
-from hwangmod.render_settings import RENDER_QUALITY
 from hwangmod.scene.presets import load_preset
+from hwangmod.scene.render_settings import RENDER_QUALITY
 from hwangmod.scene.spec import SamplingInputs
 from hwangmod.sensor import effects
 

@@ -17,11 +17,11 @@ import numpy as np
 
 from hwangmod.core.errors import require
 from hwangmod.core.geometry import M_PER_MM, blender_camera_params, blender_matrix_world
-from hwangmod.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.render import materials, vegetation, world
 from hwangmod.render.device import select_device
 from hwangmod.render.exr import read_passes
-from hwangmod.render_settings import DENOISERS
+from hwangmod.scene.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
+from hwangmod.scene.render_settings import DENOISERS
 from hwangmod.scene.spec import SceneSpec, View
 
 

@@ -5,14 +5,14 @@ Images are 8-bit sRGB (H, W, 3) uint8, exactly as ``rgb/`` stores them before JP
 et al. (2004) as scikit-image computes it (11×11 Gaussian window, σ = 1.5, K1 = 0.01, K2 = 0.03,
 population covariances): the SSIM map averaged over all pixels, or over the masked ones (the window
 still sees the pixels around the mask, as a viewer does). ``fruit_mask`` selects the fruit pixels of an
-index pass (:mod:`hwangmod.index_pass` ids). ``cheapest`` picks the default of a cost–quality table.
+index pass (:mod:`hwangmod.scene.index_pass` ids). ``cheapest`` picks the default of a cost–quality table.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hwangmod.index_pass import DOME_ID, FRUIT_ID0
+from hwangmod.scene.index_pass import DOME_ID, FRUIT_ID0
 
 DATA_RANGE = 255.0
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.core.raster import rasterize
-from hwangmod.index_pass import OCCLUDER_ID0, fruit_index
 from hwangmod.render.exr import srgb8_to_linear
+from hwangmod.scene.index_pass import OCCLUDER_ID0, fruit_index
 from hwangmod.scene.spec import SceneSpec, View, posed_meshes
 
 SKY_RGB = np.array([150, 180, 210], np.uint8)

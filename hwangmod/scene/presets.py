@@ -13,9 +13,9 @@ from pathlib import Path
 from hwangmod.core.config import Field as F
 from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.core.errors import SpecError
-from hwangmod.render_settings import RENDER_QUALITY
 from hwangmod.scene import fruit, lights, orchard
 from hwangmod.scene.draws import count_check
+from hwangmod.scene.render_settings import RENDER_QUALITY
 
 # "render": a preset's own default RGB quality, the cheapest setting bench/quality.py measured to reach
 # 35 dB PSNR on fruit pixels at 640x480 (docs/rendering.md, "Sample budgets"); a job's [render] key wins.

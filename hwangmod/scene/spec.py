@@ -27,7 +27,7 @@ import numpy as np
 
 from hwangmod.bop.jsonio import load_json, save_json, to_plain
 from hwangmod.core.geometry import model_to_camera, transform
-from hwangmod.index_pass import DOME_ID, FRUIT_ID0, OCCLUDER_ID0, SKY_ID, fruit_index  # noqa: F401 (the spec's ids)
+from hwangmod.scene.index_pass import DOME_ID, FRUIT_ID0, OCCLUDER_ID0, SKY_ID, fruit_index  # noqa: F401 (the spec's ids)
 
 SPEC_VERSION = 1
 
