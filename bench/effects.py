@@ -24,7 +24,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report, spread  # noqa: E402
-from hwangmod.farm.job import load_job  # noqa: E402
+from hwangmod.farm.job import job_toml, load_job  # noqa: E402
 from hwangmod.farm.runner import job_obj_ids  # noqa: E402
 from hwangmod.render.exr import linear_to_srgb8  # noqa: E402
 from hwangmod.render.raster_engine import RasterEngine  # noqa: E402
@@ -32,33 +32,17 @@ from hwangmod.scene.assets import load_assets  # noqa: E402
 from hwangmod.scene.sampler import sample_scene  # noqa: E402
 from hwangmod.sensor import effects as fx  # noqa: E402
 
-JOB = """[job]
-scenes = 1
-views = 4
-scene = "{repo}/scenes/volume.toml"
-models = "{repo}/meshes/models"
-occluders = "{repo}/meshes/occluders"
-output = "{tmp}/out"
-[render]
-engine = "raster"
-[sequence]
-enabled = true
-start_mm = 500.0
-end_mm = 300.0
-[effects]
-noise = true
-exposure = true
-white_balance = true
-vignetting = true
-depth_of_field = true
-motion_blur = true
-jpeg = true
-"""
+EFFECTS = ("noise", "exposure", "white_balance", "vignetting", "depth_of_field", "motion_blur", "jpeg")
 
 
 def scene_inputs(tmp: Path):
     job = tmp / "job.toml"
-    job.write_text(JOB.format(repo=REPO, tmp=tmp))
+    job.write_text(job_toml(job={"scenes": 1, "views": 4, "scene": REPO / "scenes/volume.toml",
+                                 "models": REPO / "meshes/models", "occluders": REPO / "meshes/occluders",
+                                 "output": tmp / "out"},
+                            render={"engine": "raster"},
+                            sequence={"enabled": True, "start_mm": 500.0, "end_mm": 300.0},
+                            effects=dict.fromkeys(EFFECTS, True)))
     spec = load_job(job)
     j = spec.job
     assets = load_assets(j["models"], j["occluders"], job_obj_ids(spec), j["models_eval"], spec.path)

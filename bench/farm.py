@@ -17,6 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report  # noqa: E402
+from hwangmod.farm.job import job_toml  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -29,21 +30,10 @@ def rss_mb() -> float:
 
 def write_job(d: Path, scenes: int, width: int, height: int, samples: int) -> Path:
     p = d / "job.toml"
-    p.write_text(f"""
-[job]
-scenes = {scenes}
-seed = 5
-scene = "{REPO / 'scenes/volume.toml'}"
-output = "{d / 'out'}"
-models = "{REPO / 'meshes/models'}"
-occluders = "{REPO / 'meshes/occluders'}"
-[render]
-width = {width}
-height = {height}
-samples = {samples}
-denoiser = "none"
-light_bounces = 4
-""")
+    p.write_text(job_toml(job={"scenes": scenes, "seed": 5, "scene": REPO / "scenes/volume.toml", "output": d / "out",
+                               "models": REPO / "meshes/models", "occluders": REPO / "meshes/occluders"},
+                          render={"width": width, "height": height, "samples": samples, "denoiser": "none",
+                                  "light_bounces": 4}))
     return p
 
 

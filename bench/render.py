@@ -39,6 +39,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report, spread  # noqa: E402
+from hwangmod.farm.job import job_toml  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TAG = "BENCH_JSON "
@@ -185,22 +186,11 @@ def _job(d: Path, a, preset: str | None = None, scenes: int | None = None, width
         scene = REPO / "scenes" / f"{preset}.toml"
     models = REPO / ("meshes/sizes/models" if preset == "orchard" and (REPO / "meshes/sizes/models").is_dir()
                      else "meshes/models")
-    (d / f"{name}.toml").write_text(f"""
-[job]
-scenes = {scenes or a.scenes}
-seed = 3
-scene = "{scene}"
-output = "{d / 'out'}"
-models = "{models}"
-occluders = "{REPO / 'meshes/occluders'}"
-[render]
-width = {width or a.width}
-height = {height or a.height}
-samples = {samples or a.samples}
-adaptive_threshold = {getattr(a, "adaptive", 0.0)}
-denoiser = "none"
-light_bounces = 4
-""")
+    (d / f"{name}.toml").write_text(job_toml(
+        job={"scenes": scenes or a.scenes, "seed": 3, "scene": scene, "output": d / "out", "models": models,
+             "occluders": REPO / "meshes/occluders"},
+        render={"width": width or a.width, "height": height or a.height, "samples": samples or a.samples,
+                "adaptive_threshold": getattr(a, "adaptive", 0.0), "denoiser": "none", "light_bounces": 4}))
     return d / f"{name}.toml"
 
 

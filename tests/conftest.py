@@ -17,28 +17,18 @@ needs_bpy = pytest.mark.skipif(not HAS_BPY, reason="needs bpy (pip install hwang
 
 def write_job(tmp_path, name="job", scenes=2, views=2, width=128, height=96, samples=4, scene="volume", extra=""):
     """A tiny job spec using the repo's default meshes and presets; no denoiser unless ``extra`` names one
-    (a preset's own default denoiser would cost ~0.4 s an image even at test sizes)."""
+    (a preset's own default denoiser would cost ~0.4 s an image even at test sizes). ``extra``: TOML lines
+    appended after the [render] keys (more render keys, then any further sections)."""
+    from hwangmod.farm.job import job_toml
+
     p = Path(tmp_path) / f"{name}.toml"
     if "denoiser" not in extra:
         extra = 'denoiser = "none"\n' + extra
-    p.write_text(f"""
-[job]
-name = "{name}"
-scenes = {scenes}
-views = {views}
-seed = 7
-scene = "{REPO / 'scenes' / (scene + '.toml')}"
-output = "{Path(tmp_path) / ('out-' + name)}"
-models = "{REPO / 'meshes' / 'models'}"
-occluders = "{REPO / 'meshes' / 'occluders'}"
-
-[render]
-width = {width}
-height = {height}
-samples = {samples}
-adaptive_threshold = 0.0
-{extra}
-""")
+    p.write_text(job_toml(
+        job={"name": name, "scenes": scenes, "views": views, "seed": 7, "scene": REPO / "scenes" / f"{scene}.toml",
+             "output": Path(tmp_path) / f"out-{name}", "models": REPO / "meshes" / "models",
+             "occluders": REPO / "meshes" / "occluders"},
+        render={"width": width, "height": height, "samples": samples, "adaptive_threshold": 0.0}) + extra)
     return p
 
 

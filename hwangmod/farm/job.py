@@ -6,6 +6,7 @@ colour stream at 640x480 (fx = fy = 615, principal point at the image centre, Op
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ from hwangmod.bop.layout import eval_models_beside
 from hwangmod.core.config import Field as F
 from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.core.errors import SpecError
+from hwangmod.render import ENGINES
 from hwangmod.render.device import DEVICES as RENDER_DEVICES
 from hwangmod.scene.presets import load_preset
 from hwangmod.scene.render_settings import RENDER_QUALITY
@@ -38,7 +40,7 @@ SCHEMA = {
         "occluders": F(str, "meshes/occluders"),
     },
     "render": {
-        "engine": F("choice", "cycles", choices=("cycles", "raster")),
+        "engine": F("choice", "cycles", choices=ENGINES),
         "width": F(int, 640, positive),
         "height": F(int, 480, positive),
         **{k: replace(f, default=QUALITY_DEFAULTS[k]) for k, f in RENDER_QUALITY.items()},  # samples .. bounces
@@ -112,6 +114,39 @@ class JobSpec:
         seq = self.sequence if self.sequence and self.sequence.get("enabled") else None
         return SamplingInputs(seed=int(self.job["seed"]), views=int(self.job["views"]), width=int(self.render["width"]),
                               height=int(self.render["height"]), K=self.K(), sequence=dict(seq) if seq else None)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, (str, Path)):
+        return json.dumps(str(v))  # a JSON string is a TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"no TOML form for {type(v).__name__}: {v!r}")
+
+
+def job_toml(**sections) -> str:
+    """A job spec's TOML text: one keyword per section of :data:`SCHEMA` (``job``, ``render``, ``camera``,
+    ``annotate``, ``depth_noise``, ``sequence``, ``effects``), each a {key: value} dict of plain values
+    (str or Path, int, float, bool, lists of them); sections and keys in the order given, None values left
+    out. An unknown section or key is a ValueError (a typo in a test or benchmark, not a user's job).
+    Paths are written as given: relative ones resolve against the folder the job file is saved in.
+
+    >>> job_toml(job={"scene": "scenes/volume.toml", "scenes": 2}, render={"engine": "raster"})
+    '[job]\\nscene = "scenes/volume.toml"\\nscenes = 2\\n\\n[render]\\nengine = "raster"\\n'
+    """
+    parts = []
+    for name, keys in sections.items():
+        if name not in SCHEMA:
+            raise ValueError(f"unknown job section [{name}] (known: {', '.join(SCHEMA)})")
+        bad = [k for k in keys if k not in SCHEMA[name]]
+        if bad:
+            raise ValueError(f"unknown key {bad[0]!r} in [{name}]")
+        parts.append(f"[{name}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in keys.items() if v is not None))
+    return "\n".join(parts)
 
 
 def _resolve(base: Path, p: str) -> str:
