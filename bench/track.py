@@ -1,15 +1,16 @@
 """Benchmark: SORT frames/s on MOT15-like sequences on one core, hwangmod against the published code.
 
-Sequences: :func:`hwangmod.track.synthetic.mot15_like`, 11 sequences with MOT15's train frame counts (5,500
-frames), 5-30 detections per frame (people entering and leaving, missed detections, false positives),
-generated deterministically (no MOT data is read or downloaded).
+Sequences: ``mot15_like`` of tests/mot_sequences.py (bench data, not in the package), 11 sequences with
+MOT15's train frame counts (5,500 frames), 5-30 detections per frame (people entering and leaving, missed
+detections, false positives), generated deterministically (no MOT data is read or downloaded).
 
 Trackers, each given a fresh instance per sequence as the published ``sort.py`` main loop does:
 - ``hwangmod compiled``: :class:`hwangmod.track.sort.Sort` with ``kernel="c"`` (the compiled frame);
 - ``hwangmod numpy``: the same class, ``kernel="numpy"`` (the pure-numpy path);
 - ``sort_compat``: the drop-in :class:`hwangmod.track.sort_compat.Sort`, fed the (N, 5) detections;
-- ``published``: :class:`hwangmod.track.reference.ReferenceSort`, abewley/sort's ``Sort`` operation for
-  operation with filterpy 1.4.5's ``KalmanFilter`` arithmetic and book-keeping (filterpy is not installed);
+- ``published``: ``ReferenceSort`` of tests/sort_reference.py (the test oracle), abewley/sort's ``Sort``
+  operation for operation with filterpy 1.4.5's ``KalmanFilter`` arithmetic and book-keeping (filterpy is
+  not installed);
 - ``published, lean filter``: the same without filterpy's copies (the faster, earlier baseline);
 - with ``--filterpy DIR`` (a folder holding the filterpy package) also filterpy's own objects.
 All run the SAME frames for the SAME number of repeats, interleaved sequence by sequence in one process
@@ -37,6 +38,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the oracle and the sequences
 from _common import report, spread  # noqa: E402
 
 PUBLISHED = "published"
@@ -120,11 +122,12 @@ def main() -> None:
     a = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    from mot_sequences import mot15_like
+    from sort_reference import LeanKalmanFilter, ReferenceSort
+
     from hwangmod.track import kernel, sort_compat
     from hwangmod.track.harvest import HarvestPlanner
-    from hwangmod.track.reference import LeanKalmanFilter, ReferenceSort
     from hwangmod.track.sort import Sort
-    from hwangmod.track.synthetic import mot15_like
 
     def compat():
         sort_compat.KalmanBoxTracker.count = 0  # ids from 1 per sequence, as ReferenceSort numbers them

@@ -1,17 +1,18 @@
 """SORT on every path against the published code: the numpy and the compiled kernel of
 hwangmod.track.sort.Sort and the drop-in hwangmod.track.sort_compat.Sort, each against
-hwangmod.track.reference.ReferenceSort (abewley/sort operation for operation, filterpy's arithmetic) on
+sort_reference.ReferenceSort (tests/sort_reference.py: abewley/sort operation for operation, filterpy's arithmetic) on
 random and MOT15-like sequences; the compiled and numpy paths bit for bit; the fallback when no compiler
 works; shape errors; the faithful filterpy filter by hand."""
 
 import numpy as np
 import pytest
+import sort_reference
+from mot_sequences import MAX_DETS, MIN_DETS, MOT15_TRAIN_FRAMES, mot15_like, mot_like_sequence
+from sort_reference import FilterpyKalmanFilter, LeanKalmanFilter, ReferenceSort
 
 from hwangmod.core.errors import HwangmodError
-from hwangmod.track import kernel, reference, sort_compat
-from hwangmod.track.reference import FilterpyKalmanFilter, LeanKalmanFilter, ReferenceSort
+from hwangmod.track import kernel, sort_compat
 from hwangmod.track.sort import Sort, TrackInputError
-from hwangmod.track.synthetic import MAX_DETS, MIN_DETS, MOT15_TRAIN_FRAMES, mot15_like, mot_like_sequence
 
 
 def _compiled_or_skip():
@@ -146,7 +147,7 @@ def test_compat_mirrors_the_published_api_and_id_counter():
     n_first = sort_compat.KalmanBoxTracker.count
     seq = _random_sequence(8, 40, 11)
     ref = ReferenceSort()  # resets the reference's counter ...
-    reference.KalmanBoxTracker.count = n_first  # ... so continue it as upstream would
+    sort_reference.KalmanBoxTracker.count = n_first  # ... so continue it as upstream would
     t = sort_compat.Sort()
     for d in seq:
         r, o = ref.update(d), t.update(np.hstack([d, np.ones((len(d), 1))]))

@@ -1,9 +1,9 @@
 """Tracking and harvest logic: SORT (:mod:`hwangmod.track.sort`, with its compiled frame
 :mod:`hwangmod.track.kernel` and the drop-in for the published code :mod:`hwangmod.track.sort_compat`),
 harvest order and mode switching (:mod:`hwangmod.track.harvest`), running both over a split with MOT files
-and drawing (:mod:`hwangmod.track.run`), the ``hwangmod track`` command (:mod:`hwangmod.track.cli`), the
-published SORT operation for operation that every path is held to (:mod:`hwangmod.track.reference`), and
-MOT15-like test sequences (:mod:`hwangmod.track.synthetic`).
+and drawing (:mod:`hwangmod.track.run`) and the ``hwangmod track`` command (:mod:`hwangmod.track.cli`).
+The published SORT that every path is held to and the MOT15-like sequences are test oracles and bench
+data, not product code: tests/sort_reference.py and tests/mot_sequences.py.
 
 Boxes are [x1, y1, x2, y2] px (:mod:`hwangmod.core.boxes`), translations camera-frame mm. May import numpy,
 scipy, the standard library (ctypes and the C compiler for the kernel), hwangmod.core.boxes, hwangmod.core.classes,

@@ -1,6 +1,7 @@
 """MOT15-like detection sequences, generated deterministically (no MOT data on disk is needed).
 
-The SORT benchmark and the equivalence tests run on these. The shape follows the MOT15 training set that
+The SORT benchmark (bench/track.py) and the equivalence tests (tests/test_sort_paths.py) run on these;
+bench data, not product code, so it lives under tests/ and ships in no wheel. The shape follows the MOT15 training set that
 SORT was published on: 11 sequences with MOT15's frame counts (5,500 frames in all), 5-30 detections per
 frame, pedestrians (aspect w/h about 0.41, heights 40-300 px) entering and leaving, detector noise
 proportional to box size, missed detections and false positives. Detections are ``(N, 5)`` arrays

@@ -1,9 +1,10 @@
 """SORT as the published code (abewley/sort, ``sort.py``) runs it: one filterpy Kalman object per track,
 upstream's vectorised ``iou_batch``, its association loops and its per-frame book-keeping.
 
-Kept as the executable specification and the speed baseline: tests require
+Kept as the executable specification and the speed baseline: tests (tests/test_sort_paths.py) require
 :class:`hwangmod.track.sort.Sort` (and :mod:`hwangmod.track.sort_compat`) to give the same tracks and ids,
-and bench/track.py runs both on the same frames with the same repeats. Not for production use.
+and bench/track.py (which puts tests/ on ``sys.path``) runs both on the same frames with the same repeats.
+A test oracle, not product code: it lives under tests/ and ships in no wheel.
 
 Faithful to the published code, operation for operation, so that its speed is upstream's speed:
 
