@@ -9,6 +9,10 @@ Each item is a dict::
     boxes_visib (N, 4) float: the visible box (bbox_visib)
     R, t        (N, 3, 3), (N, 3) model -> camera, t in mm
     visib_fract (N,) float
+    stem_axis   (N, 3) float: the stem (peduncle) direction in the camera frame, R·ẑ (unit; model +Z)
+    stem_point  (N, 3) float mm, camera frame: R·p_stem + t, p_stem the top of the model along +Z
+    stem_px     (N, 2) float px: the stem point in the returned image (NaN behind the camera); both NaN
+                for an obj_id the dataset's models_info does not describe (:mod:`hwangmod.bop.stem`)
     masks, masks_visib  (N, H, W) bool, only with ``masks=True``
     depth       (H, W) float32 mm, 0 = invalid, only with ``depth`` set: ``"noisy"`` (depth_noisy/, the
                 D435 model), ``"exact"`` (depth/) or ``"auto"`` (depth_noisy/ where the scene has it, else
@@ -22,6 +26,8 @@ nearest rotation (:mod:`hwangmod.bop.rotations`). Datasets without depth/ or mas
 Filters: ``min_visib_fract`` (instances below are dropped), ``classes`` (obj_ids), ``scenes``; images left
 without instances are kept unless ``skip_empty``. Loading decodes only what is asked for; ``cache=True``
 keeps the decoded (resized) images in memory, so epochs after the first cost no decoding.
+The stem keys are derived from the pose and models_info (no file of their own; docs/format.md "Stem").
+``ShardDataset`` items carry ``stem_axis`` only (the shards hold no models).
 ``MixedDataset`` draws from several datasets by ratio (e.g. virtual 7 : real 3), deterministically.
 In a ``torch.utils.data.DataLoader`` pass ``collate_fn=hwangmod.data.collate`` (fruit counts vary)::
 
@@ -38,7 +44,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.bop import images, layout
+from hwangmod.bop import images, jsonio, layout, stem
 from hwangmod.bop.dataset import load_scene
 from hwangmod.core.errors import HwangmodError
 from hwangmod.core.geometry import scale_intrinsics
@@ -69,6 +75,8 @@ class BopDataset:
         dl.require_split(split)
         self.root, self.split, self.size, self.masks, self.cache = root, split, size, masks, cache
         self._cache: dict[int, np.ndarray] = {}
+        mi = dl.models_info()
+        self.stem_points = stem.model_stem_points(jsonio.load_models_info(mi)) if mi.exists() else {}
         self.items = []
         classes = class_filter(classes)
         for sid in dl.scene_ids(split):
@@ -120,7 +128,8 @@ class BopDataset:
         masks = None
         if self.masks:
             masks = [(images.load_mask(sl.mask(im, g)), images.load_mask(sl.mask_visib(im, g))) for g in gt_ids]
-        out = build_item(rgb, orig, self.size, cam, gts, infos, gt_ids, sl.scene_id, im, masks)
+        out = build_item(rgb, orig, self.size, cam, gts, infos, gt_ids, sl.scene_id, im, masks,
+                         stem_points=self.stem_points)
         if self.depth is not None:
             out["depth"] = self._depth(idx)
         return out
@@ -154,10 +163,11 @@ def resize_rgb(rgb: np.ndarray, size) -> np.ndarray:
 
 
 def build_item(rgb, orig_size, size, cam: dict, gts: list[dict], infos: list[dict], gt_ids, scene_id: int, im_id: int,
-               masks=None) -> dict:
+               masks=None, stem_points: dict | None = None) -> dict:
     """One dataset item (the dict the module docstring describes) from the image ``rgb`` (already resized
     to ``size``), ``orig_size`` = (W0, H0) of the file (needed when ``size`` is given), the camera entry and
-    the kept instances' scene_gt / gt_info entries; ``masks``: [(amodal, visible) bool arrays] at full size."""
+    the kept instances' scene_gt / gt_info entries; ``masks``: [(amodal, visible) bool arrays] at full size;
+    ``stem_points``: {obj_id: model-frame stem point, mm} adds ``stem_point`` and ``stem_px`` (None: not)."""
     K = cam["cam_K"]
     sx = sy = 1.0
     if size is not None:
@@ -180,6 +190,11 @@ def build_item(rgb, orig_size, size, cam: dict, gts: list[dict], infos: list[dic
         "t": np.array([g["cam_t_m2c"] for g in gts], float).reshape(-1, 3),
         "visib_fract": np.array([i["visib_fract"] for i in infos], float),
     }
+    out["stem_axis"] = stem.stem_axis(out["R"]).reshape(-1, 3)
+    if stem_points is not None:
+        p = np.array([stem_points.get(int(o), np.full(3, np.nan)) for o in out["obj_ids"]], float).reshape(-1, 3)
+        out["stem_point"] = stem.stem_point(out["R"], out["t"], p).reshape(-1, 3)
+        out["stem_px"] = stem.stem_pixel(K, out["stem_point"])
     if masks is not None:
         ms, vs = [], []
         for m, v in masks:

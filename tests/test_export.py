@@ -397,7 +397,7 @@ def test_webdataset_shards_follow_the_convention_and_equal_bopdataset(ds, tmp_pa
         got = list(ShardDataset(out, SPLIT, **kw))
         assert len(got) == len(ref)
         for a, b in zip(got, (ref[i] for i in range(len(ref)))):
-            assert a.keys() == b.keys()
+            assert a.keys() == b.keys() - {"stem_point", "stem_px"}  # shards hold no models: no stem point
             for k in a:
                 assert np.array_equal(np.asarray(a[k]), np.asarray(b[k])), k
     again = tmp_path / "w2"

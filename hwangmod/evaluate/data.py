@@ -2,6 +2,8 @@
 targets (test_targets_bop19.json when present, else the toolkit's rule on gt_info), model points.
 
 Files are read through :mod:`hwangmod.bop.dataset` (load_scene, load_models); units as in BOP (mm, px).
+Per image also the stem ground truth (:mod:`hwangmod.bop.stem`, derived from the pose and the model):
+``stem_axis`` (N, 3) unit vectors and ``stem_point`` (N, 3) mm in the camera frame, ``stem_px`` (N, 2) px.
 Ground-truth rotations are read with the ``nearest`` rule (:mod:`hwangmod.bop.rotations`): another tool's
 rounded near-rotations are replaced by the nearest rotation, and ``SplitGT.notes`` says how many."""
 
@@ -14,7 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from hwangmod.bop import dataset as bop_dataset
-from hwangmod.bop import jsonio, layout, targets
+from hwangmod.bop import jsonio, layout, stem, targets
 from hwangmod.bop.rotations import NEAR_TOL
 from hwangmod.core.classes import ClassMap, as_class_map
 
@@ -27,6 +29,7 @@ class Model:
     symmetric: bool
     info: dict
     tree: cKDTree = field(repr=False, default=None)
+    stem: np.ndarray | None = None  # model-frame stem point (mm), the top along +Z; None: no box in models_info
 
 
 @dataclass
@@ -61,7 +64,8 @@ def load_models(root: Path) -> dict[int, Model]:
     for o, m in meshes.items():
         rec = info[o]
         sym = bool(rec.get("symmetries_continuous") or rec.get("symmetries_discrete"))
-        out[o] = Model(m.vertices, m.faces, float(rec["diameter"]), sym, rec, cKDTree(m.vertices))
+        p = stem.model_stem_points({o: rec}).get(o)
+        out[o] = Model(m.vertices, m.faces, float(rec["diameter"]), sym, rec, cKDTree(m.vertices), p)
     return out
 
 
@@ -70,6 +74,7 @@ def load_split(root, split: str) -> SplitGT:
     dl = layout.DatasetLayout(root)
     dl.require_split(split)
     cam = jsonio.load_camera(dl.camera)
+    models = load_models(root)
     images, scenes = {}, {}
     fixed, worst, has_depth = 0, 0.0, True
     for sid in dl.scene_ids(split):
@@ -81,15 +86,26 @@ def load_split(root, split: str) -> SplitGT:
         for im, gts in sc.gt.items():
             c = sc.camera[im]
             images[(sid, im)] = {"K": c["cam_K"], "depth_scale": c["depth_scale"], "gts": gts,
-                                 "infos": sc.gt_info[im]}
+                                 "infos": sc.gt_info[im], **stem_ground_truth(gts, c["cam_K"], models)}
     tp = dl.targets("bop19")
     tg = jsonio.load_targets(tp) if split.startswith("test") and tp.exists() else targets.targets_bop19(scenes)
     notes = []
     if fixed:
         notes.append(f"{fixed} ground-truth cam_R_m2c were replaced by their nearest rotation (rounded values of "
                      f"another tool, off a rotation by up to {worst:.3g}; accepted up to {NEAR_TOL:g})")
-    return SplitGT(root, split, images, tg, load_models(root), cam["width"], cam["height"],
+    return SplitGT(root, split, images, tg, models, cam["width"], cam["height"],
                    bop_dataset.dataset_classes(root), notes, has_depth)
+
+
+def stem_ground_truth(gts: list[dict], K, models: dict) -> dict:
+    """{stem_axis (N, 3), stem_point (N, 3) mm, stem_px (N, 2) px} of an image's GT instances (NaN point
+    and pixel for a model without a stem point)."""
+    R = np.array([g["cam_R_m2c"] for g in gts], float).reshape(-1, 3, 3)
+    t = np.array([g["cam_t_m2c"] for g in gts], float).reshape(-1, 3)
+    p = np.array([models[g["obj_id"]].stem if g["obj_id"] in models and models[g["obj_id"]].stem is not None
+                  else np.full(3, np.nan) for g in gts], float).reshape(-1, 3)
+    point = stem.stem_point(R, t, p).reshape(-1, 3)
+    return {"stem_axis": stem.stem_axis(R).reshape(-1, 3), "stem_point": point, "stem_px": stem.stem_pixel(K, point)}
 
 
 def group_results(results) -> dict:

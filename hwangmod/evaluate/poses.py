@@ -15,6 +15,13 @@ time is negative (``inout.check_consistent_timings``), as the toolkit reports it
 Paper accuracies (ADD, ADD-S, ADD(-S) at 10 % of the diameter; 5 cm / 5 deg; 2D projection 5 px): each
 valid GT of a target is paired with at most one of the target's estimates (Hungarian on centre distance);
 an unpaired GT counts as wrong.
+
+What a gripper needs, beside them (:func:`stem_and_translation`): ``stem_axis_err_deg`` -- the angle between
+the estimate's stem axis R̂·ẑ and the GT's R·ẑ (:mod:`hwangmod.bop.stem`; model +Z is the stem, so a
+rotation about it costs nothing and a tilt costs its angle) -- and ``t_err_mm`` = ‖t̂ − t‖, each as median
+and 90th percentile over the paired GT instances and as the percentage of *all* valid GT instances
+within 15 deg / within 10 % of the diameter (an unpaired GT counts as outside). Every figure states its
+population: ``instances`` (the valid GTs of the BOP19 targets, visib_fract >= 0.1) and ``matched``.
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from hwangmod.bop import stem
 from hwangmod.core.classes import class_name
 from hwangmod.evaluate import pose_error as pe
 from hwangmod.evaluate.data import SplitGT, group_results, load_split
@@ -32,6 +40,7 @@ MSSD_THRESHOLDS = tuple(np.round(np.arange(0.05, 0.51, 0.05), 2))  # x diameter
 MSPD_THRESHOLDS = tuple(range(5, 51, 5))  # px at 640 px width
 VSD_DELTA = 15.0
 ADD_FRACTION = 0.1
+STEM_WITHIN_DEG = 15.0
 
 
 def _valid_gts(img, obj, inst_count):
@@ -115,7 +124,8 @@ def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
     return {"targets": len(gt.targets), "valid_gts": n_valid, "estimates": len(results), "bop19": ar,
             "recall_mssd": dict(zip(map(float, MSSD_THRESHOLDS), rec_mssd.tolist())),
             "recall_mspd": dict(zip(map(float, MSPD_THRESHOLDS), rec_mspd.tolist())),
-            "accuracy": accuracy_table(per_instance, gt.class_map), "instances": per_instance, "times": _times(results),
+            "accuracy": accuracy_table(per_instance, gt.class_map), **stem_and_translation(per_instance),
+            "instances": per_instance, "times": _times(results),
             "notes": notes, "class_names": {int(o): gt.class_map.name(o) for o in sorted(gt.models)}}
 
 
@@ -132,14 +142,35 @@ def _paper_errors(tgt, img, ests, valid, m, K) -> list[dict]:
                "diameter": m.diameter, "symmetric": m.symmetric, "visib_fract": img["infos"][gid]["visib_fract"]}
         e = pairs.get(gid)
         if e is None:
-            rec.update(add=np.inf, adi=np.inf, re=np.inf, te=np.inf, proj=np.inf, matched=False)
+            rec.update(add=np.inf, adi=np.inf, re=np.inf, te=np.inf, proj=np.inf, stem_deg=np.inf, matched=False)
         else:
             Rg, tg = g["cam_R_m2c"], g["cam_t_m2c"]
             rec.update(add=pe.add(e["R"], e["t"], Rg, tg, m.pts), adi=pe.adi(e["R"], e["t"], Rg, tg, m.pts, m.tree),
                        re=pe.re(e["R"], Rg), te=pe.te(e["t"], tg), proj=pe.proj(e["R"], e["t"], Rg, tg, K, m.pts),
-                       matched=True)
+                       stem_deg=float(stem.axis_angle_deg(stem.stem_axis(e["R"]), stem.stem_axis(Rg))), matched=True)
         out.append(rec)
     return out
+
+
+def _spread(v: np.ndarray) -> dict:
+    return {"median": float(np.median(v)) if v.size else None, "p90": float(np.percentile(v, 90)) if v.size else None}
+
+
+def stem_and_translation(per_instance: list[dict]) -> dict:
+    """{stem_axis_err_deg: {median, p90, within_15, matched, instances, population}, t_err_mm: {median, p90,
+    within_10pct_diameter, ...}} (see the module docstring; within_* in percent of ``instances``)."""
+    n = len(per_instance)
+    m = [r for r in per_instance if r["matched"]]
+    s = np.array([r["stem_deg"] for r in m], float)
+    te = np.array([r["te"] for r in m], float)
+    d = np.array([r["diameter"] for r in m], float)
+    pop = ("median, p90: the {k} matched (paired) GT instances; {w}: percent of all {n} valid GT instances (BOP19 "
+           "targets, visib_fract >= 0.1), an unmatched one counting as outside")
+    pct = (lambda k: 100.0 * k / n if n else None)
+    return {"stem_axis_err_deg": {**_spread(s), "within_15": pct(int(np.sum(s < STEM_WITHIN_DEG))), "matched": len(m),
+                                  "instances": n, "population": pop.format(k=len(m), w="within_15", n=n)},
+            "t_err_mm": {**_spread(te), "within_10pct_diameter": pct(int(np.sum(te < ADD_FRACTION * d))), "matched": len(m),
+                         "instances": n, "population": pop.format(k=len(m), w="within_10pct_diameter", n=n)}}
 
 
 def accuracy_table(per_instance: list[dict], classes=None) -> dict:
@@ -195,6 +226,14 @@ def format_report(rep: dict) -> str:
     for name, v in rep["accuracy"].items():
         lines.append(f"{name:<8} {v['ADD']:6.1f}%  {v['ADD-S']:8.1f}%  {v['ADD(-S)']:10.1f}%  {v['5cm5deg']:5.1f}%  "
                      f"{v['proj5px']:5.1f}%  {v['instances']}")
+    for key, w, unit in (("stem_axis_err_deg", "within_15", "deg"), ("t_err_mm", "within_10pct_diameter", "mm")):
+        e = rep.get(key)
+        if e:
+            med = "-" if e["median"] is None else f"{e['median']:.1f} {unit}"
+            p90 = "-" if e["p90"] is None else f"{e['p90']:.1f} {unit}"
+            wv = "-" if e[w] is None else f"{e[w]:.1f}%"
+            lines.append(f"{key}: median {med}, p90 {p90} over {e['matched']} matched; {w} {wv} of {e['instances']} "
+                         "GT instances (visib >= 0.1)")
     b = rep["bop19"]
     lines.append("BOP19: " + "  ".join(f"{k} {v:.3f}" for k, v in b.items()))
     t = rep["times"]
@@ -234,6 +273,7 @@ def write_plots(rep: dict, out_dir) -> list:
             e = np.array([r[key] for r in rs]) / d
             ax[0].plot(fr, [100 * np.mean(e < f) for f in fr], ls, label=f"{names.get(o, class_name(o))} {'ADD' if key == 'add' else 'ADD-S'}")
     ax[0].axvline(ADD_FRACTION, color="k", lw=0.8)
+    ax[0].set_title(f"ADD / ADD-S accuracy vs threshold ({len(inst)} GT instances)")
     ax[0].set_xlabel("threshold (fraction of diameter)")
     ax[0].set_ylabel("accuracy (%)")
     ax[0].legend(fontsize=8)
@@ -241,20 +281,27 @@ def write_plots(rep: dict, out_dir) -> list:
     ax2 = ax[1].twiny()
     ax2.plot(list(rep["recall_mspd"]), [100 * v for v in rep["recall_mspd"].values()], "s-", color="C1", label="MSPD (px)")
     ax[1].set_ylabel("BOP19 recall (%)")
+    ax[1].set_title("BOP19 recall vs threshold: MSSD (bottom axis), MSPD (top axis)", fontsize=9, pad=18)
     ax[1].legend(loc="lower right", fontsize=8)
     ax2.legend(loc="center right", fontsize=8)
     fig.tight_layout()
     paths = [out / "pose_accuracy.png"]
     fig.savefig(paths[0], dpi=90)
     plt.close(fig)
-    fig, ax = plt.subplots(1, 3, figsize=(12, 3.5))
+    fig, ax = plt.subplots(1, 4, figsize=(15, 3.6))
     matched = [r for r in inst if r["matched"]]
-    for a, key, label in ((ax[0], "adi", "ADD-S / diameter"), (ax[1], "re", "rotation error (deg)"),
-                          (ax[2], "te", "translation error (mm)")):
-        v = np.array([r[key] / (r["diameter"] if key == "adi" else 1.0) for r in matched])
+    for a, key, label, title in ((ax[0], "adi", "ADD-S / diameter", "ADD-S"),
+                                 (ax[1], "re", "rotation error (deg)", "rotation error"),
+                                 (ax[2], "stem_deg", "stem axis error (deg)", "stem axis error"),
+                                 (ax[3], "te", "translation error (mm)", "translation error")):
+        v = np.array([r.get(key, np.nan) / (r["diameter"] if key == "adi" else 1.0) for r in matched])
+        v = v[np.isfinite(v)]
         if v.size:
             a.hist(v, bins=30)
+        a.set_title(f"{title} ({v.size} matched of {len(inst)})", fontsize=10)
         a.set_xlabel(label)
+        a.set_ylabel("instances")
+    fig.suptitle("pose errors of the matched GT instances")
     fig.tight_layout()
     paths.append(out / "pose_errors.png")
     fig.savefig(paths[1], dpi=90)

@@ -60,7 +60,13 @@ def add_parser(sub) -> None:
     e.add_argument("--scenes", type=int, help="training scenes per preset (default from the budget)")
     e.add_argument("--engine", choices=["cycles", "raster"], help="renderer (default: cycles when bpy is installed, else raster)")
     e.add_argument("--phi", type=int, default=1, help="model size (1: 160 px input, the best in 15 min here)")
-    e.add_argument("--input", choices=["rgb", "rgbd"], default="rgbd", help="network input (default rgbd)")
+    e.add_argument("--preset", choices=["orchard", "volume"], default="orchard",
+                   help="the multi-fruit scenes trained and tested beside single fruit (default orchard)")
+    e.add_argument("--steps", type=int, help="train exactly this many steps (load-independent) instead of the budget")
+    e.add_argument("--real-test", metavar="DIR", help="also test on real photos with COCO boxes (recall, precision, "
+                   "AP50, ripeness, contact sheet); trains an rgb model")
+    e.add_argument("--input", choices=["rgb", "rgbd"], default=None,
+                   help="network input (default rgbd; rgb with --real-test)")
     e.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto", help="training device (auto: CUDA when present)")
     e.add_argument("--json", action="store_true", help="print the summary as JSON")
     e.set_defaults(func=run_e2e)
@@ -121,10 +127,11 @@ def run_e2e(args) -> int:
     require("torch", "train")
     from hwangmod.e2e import format_report
     from hwangmod.e2e import run_e2e as harness
-    from hwangmod.pose.predict import predict_split
+    from hwangmod.pose.predict import predict_images, predict_split
     from hwangmod.pose.train import Trainer
 
     rep = harness(args.out, args.budget_min, args.seed, args.threads, args.scenes, args.engine, args.phi,
-                  trainer=Trainer, predict=predict_split, input=args.input, device=args.device)
+                  trainer=Trainer, predict=predict_split, input=args.input, device=args.device, preset=args.preset,
+                  steps=args.steps, real_test=args.real_test, predict_images=predict_images)
     print(json.dumps(rep, indent=1, default=float) if args.json else format_report(rep))
     return 0

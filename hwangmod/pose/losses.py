@@ -1,4 +1,4 @@
-"""Losses: focal (heatmap), smooth-L1 (box, centre offset, log depth), transformation loss (pose).
+"""Losses: focal (heatmap), smooth-L1 (box, centre offset, log depth), transformation loss (pose), stem axis.
 
 The transformation loss is the mean distance of model points under the predicted and the GT pose (mm)
 — ADD for asymmetric models, and for symmetric ones (models_info symmetries) the nearest-point version,
@@ -35,3 +35,12 @@ def transformation_loss(R_pred, t_pred, R_gt, t_gt, pts, symmetric) -> torch.Ten
 
 def smooth_l1(pred, target, beta: float = 0.1) -> torch.Tensor:
     return F.smooth_l1_loss(pred, target, beta=beta, reduction="mean") if pred.numel() else pred.sum() * 0
+
+
+def stem_axis_loss(R_pred, R_gt, sign_invariant: bool = False) -> torch.Tensor:
+    """Per-instance 1 − cos of the angle between the stem axes R·ẑ (third columns; model +Z is the stem,
+    :mod:`hwangmod.bop.stem`) of R_pred and R_gt (N, 3, 3): 0 when aligned, 1 at 90 deg, 2 when flipped.
+    ``sign_invariant``: 1 − |cos| for a model whose two poles cannot be told apart (citrus can: the calyx)."""
+    a, b = R_pred[..., :, 2], R_gt[..., :, 2]
+    c = (a * b).sum(-1) / (a.norm(dim=-1) * b.norm(dim=-1)).clamp(min=1e-9)
+    return 1.0 - (c.abs() if sign_invariant else c)

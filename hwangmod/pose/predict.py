@@ -153,3 +153,15 @@ def predict_split(run, dataset, split: str, out_csv, threads: int = 1, min_score
     info = {"min_score": float(min_score), "images": n_img, "detections": len(rows)}
     write_text_atomic(predict_info_path(out_csv), json.dumps(info, indent=1))
     return {**info, "fps": n_img / t_net if t_net else None}
+
+
+def predict_images(run, photos, threads: int = 1, min_score: float = 0.3, device: str = "cpu") -> list[list[tuple]]:
+    """``photos``: [(path, K)] of RGB photos -> per photo [(obj_id, score, box [x1, y1, x2, y2] px)] (no depth
+    is read: an rgb model; an rgbd model cannot run on photos without depth and is refused)."""
+    from hwangmod.bop import images
+    from hwangmod.core.errors import HwangmodError
+
+    pred = Predictor(run, threads, min_score, depth_fit=False, device=device)
+    if pred.needs_depth:
+        raise HwangmodError("an rgbd model needs depth, and these photos have none (train with --input rgb)", run)
+    return [[(d.obj_id, d.score, d.box) for d in pred.predict(images.load_rgb(p), K)] for p, K in photos]

@@ -7,7 +7,9 @@ the projected model box (in cells), offset = (u, v)/8 − cell centre, log depth
 and the GT pose for the transformation loss. The box is :func:`hwangmod.core.boxes.projected_box` ([x1, y1,
 x2, y2] over the projected points' pixel centres, points behind the camera dropped), the same box the
 evaluators and the tracker use.
-Loss = focal(heatmap) + box + 5·(offset + log depth) + transformation loss / diameter.
+Loss = focal(heatmap) + box + 5·(offset + log depth) + transformation loss / diameter + stem loss, the stem
+loss being 1 − cos between the predicted and the GT stem axis R·ẑ (:func:`hwangmod.pose.losses.stem_axis_loss`):
+ADD-S on a near-sphere barely sees a tilt of the stem, this term sees nothing else.
 Deterministic for a seed (torch and numpy seeded; single-process loading; the order of images per epoch
 from the seed and epoch).
 """
@@ -36,10 +38,11 @@ torch = require("torch", "train")
 from hwangmod.pose.augment import augment_6d, augment_colour  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
 from hwangmod.pose.inputs import network_input  # noqa: E402
-from hwangmod.pose.losses import focal_heatmap_loss, smooth_l1, transformation_loss  # noqa: E402
+from hwangmod.pose.losses import focal_heatmap_loss, smooth_l1, stem_axis_loss, transformation_loss  # noqa: E402
 from hwangmod.pose.model import INPUT_CHANNELS, STRIDE, EfficientPose, PoseConfig, input_size  # noqa: E402
 
 LOSS_POINTS = 128
+STEM_WEIGHT = 1.0  # weight of the stem-axis loss (1 - cos; 0.13 at a 30 deg tilt)
 
 
 @dataclass
@@ -228,7 +231,7 @@ class Trainer:
         out = {k: v.float() for k, v in out.items()}
         l_hm = focal_heatmap_loss(out["cls"], hm)
         if not inst:
-            return l_hm, {"hm": l_hm.item(), "box": 0.0, "trans": 0.0, "pose": 0.0}
+            return l_hm, {"hm": l_hm.item(), "box": 0.0, "trans": 0.0, "pose": 0.0, "stem": 0.0}
         b = torch.tensor([i[0] for i in inst], device=dev)
         jj = torch.tensor([i[1]["cell"][0] for i in inst], device=dev)
         ii = torch.tensor([i[1]["cell"][1] for i in inst], device=dev)
@@ -251,8 +254,10 @@ class Trainer:
         R_gt = torch.tensor(np.array([i[1]["R"] for i in inst]), **f32)
         t_gt = torch.tensor(np.array([i[1]["t"] for i in inst]), **f32)
         l_pose = (transformation_loss(R_pred, t_pred, R_gt, t_gt, pts, sym) / diam).mean()
-        total = l_hm + l_box + 5.0 * l_tr + l_pose
-        return total, {"hm": l_hm.item(), "box": l_box.item(), "trans": l_tr.item(), "pose": l_pose.item()}
+        l_stem = stem_axis_loss(R_pred, R_gt).mean()
+        total = l_hm + l_box + 5.0 * l_tr + l_pose + STEM_WEIGHT * l_stem
+        return total, {"hm": l_hm.item(), "box": l_box.item(), "trans": l_tr.item(), "pose": l_pose.item(),
+                       "stem": l_stem.item()}
 
     def _forward(self, x):
         with torch.autocast("cuda", dtype=self.amp_dtype, enabled=self.amp):
