@@ -44,7 +44,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hwangmod.bop import images, jsonio, layout, stem
+from hwangmod.bop import images, layout, stem
 from hwangmod.bop.dataset import load_scene
 from hwangmod.core.errors import HwangmodError
 from hwangmod.core.geometry import scale_intrinsics
@@ -75,8 +75,7 @@ class BopDataset:
         dl.require_split(split)
         self.root, self.split, self.size, self.masks, self.cache = root, split, size, masks, cache
         self._cache: dict[int, np.ndarray] = {}
-        mi = dl.models_info()
-        self.stem_points = stem.model_stem_points(jsonio.load_models_info(mi)) if mi.exists() else {}
+        self.stem_points = stem.dataset_stem_points(root)
         self.items = []
         classes = class_filter(classes)
         for sid in dl.scene_ids(split):

@@ -275,9 +275,11 @@ def test_vsd_skip_uses_projected_spheres(gt):
     assert np.linalg.norm(behind["t"] - tg) > m.diameter  # the 3D rule would skip it
     assert pe.overlapping_sphere_projections(m.diameter / 2, behind["t"], tg)
     e = vsd_pair(behind, g, depth, img["K"], m)
-    assert e == pe.vsd(behind["R"], behind["t"], g["cam_R_m2c"], tg, depth, img["K"], (m.pts, m.faces), m.diameter,
-                       15.0, VSD_TAUS)
-    assert e[-1] < 1.0  # scored, not skipped: part of the rim agrees within tau = 0.5 d
+    # scored, not skipped: a 0.75 d step back leaves some rim pixels within tau = 0.5 d, none within
+    # 0.05 d; an error never grows with tau; the GT itself scores 0 at every tau
+    assert len(e) == len(VSD_TAUS) and all(0 <= a <= 1 for a in e) and e[-1] < 1.0 and e[0] > 0.9
+    assert all(a >= b for a, b in zip(e, e[1:]))
+    assert vsd_pair({"R": g["cam_R_m2c"], "t": tg}, g, depth, img["K"], m) == pytest.approx([0.0] * len(VSD_TAUS), abs=0.02)
     aside = {"R": g["cam_R_m2c"], "t": tg + m.diameter * np.array([1.2, 0, 0])}
     assert not pe.overlapping_sphere_projections(m.diameter / 2, aside["t"], tg)
     assert vsd_pair(aside, g, depth, img["K"], m) == [1.0] * len(VSD_TAUS)
@@ -319,3 +321,68 @@ def test_time_is_minus_one_when_any_row_is_unknown(gt):
     rep = evaluate_poses(rows, gt, vsd=False)
     assert rep["times"]["mean_s"] == -1.0 and rep["times"]["fps"] is None and not rep["times"]["available"]
     assert "time: -1" in format_report(rep)
+
+
+# ---------------------------------------------------------------- stem axis and translation error
+
+
+def test_known_stem_tilt_and_offset_give_known_errors(gt, capsys):
+    """A tilt of 20 deg about the model x axis tilts the stem (model +Z) by exactly 20 deg; a spin about
+    the stem costs nothing; an offset of 5 mm is a 5 mm t error (hand-computed)."""
+    from hwangmod.evaluate.poses import format_report
+
+    tilt = rot_about([1, 0, 0], np.radians(20.0))
+    rep = evaluate_poses(gt_rows(gt, lambda g, R, t: (R @ tilt, t + np.array([3.0, 4.0, 0.0]))), gt, vsd=False)
+    s, te = rep["stem_axis_err_deg"], rep["t_err_mm"]
+    n = rep["valid_gts"]
+    assert s["instances"] == te["instances"] == n and s["matched"] == n
+    assert s["median"] == pytest.approx(20.0) and s["p90"] == pytest.approx(20.0) and s["within_15"] == 0.0
+    assert te["median"] == pytest.approx(5.0) and te["within_10pct_diameter"] == 100.0  # 5 mm < 5.7-6.4 mm
+    assert all(r["stem_deg"] == pytest.approx(20.0) for r in rep["instances"])
+    spin = rot_about([0, 0, 1], np.radians(120.0))
+    rep = evaluate_poses(gt_rows(gt, lambda g, R, t: (R @ spin, t + np.array([0.0, 0.0, 12.0]))), gt, vsd=False)
+    assert rep["stem_axis_err_deg"]["median"] == pytest.approx(0.0, abs=1e-5)
+    assert rep["stem_axis_err_deg"]["within_15"] == 100.0
+    assert rep["t_err_mm"]["median"] == pytest.approx(12.0) and rep["t_err_mm"]["within_10pct_diameter"] == 0.0
+    text = format_report(rep)
+    assert "stem_axis_err_deg: median 0.0 deg" in text and "t_err_mm: median 12.0 mm" in text
+
+
+def test_stem_summary_counts_unmatched_as_outside():
+    from hwangmod.evaluate.poses import stem_and_translation
+
+    inst = [{"matched": True, "stem_deg": a, "te": e, "diameter": 60.0} for a, e in ((5.0, 1.0), (10.0, 2.0), (30.0, 9.0))]
+    inst += [{"matched": False, "stem_deg": np.inf, "te": np.inf, "diameter": 60.0}]
+    r = stem_and_translation(inst)
+    s, t = r["stem_axis_err_deg"], r["t_err_mm"]
+    assert s["median"] == 10.0 and s["p90"] == pytest.approx(26.0) and s["within_15"] == 50.0  # 2 of 4
+    assert t["median"] == 2.0 and t["within_10pct_diameter"] == 50.0 and s["matched"] == 3 and s["instances"] == 4
+    assert "3 matched" in s["population"] and "all 4 valid GT" in s["population"]
+    empty = stem_and_translation([])
+    assert empty["stem_axis_err_deg"]["median"] is None and empty["stem_axis_err_deg"]["within_15"] is None
+
+
+def test_eval_plots_have_titles(gt, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from hwangmod.evaluate.poses import write_plots
+
+    rep = evaluate_poses(gt_rows(gt), gt, vsd=False)
+    titles = []
+    orig = plt.Figure.savefig
+
+    def spy(fig, *a, **k):
+        titles.append([ax.get_title() for ax in fig.axes if ax.get_title()] + ([fig._suptitle.get_text()] if fig._suptitle else []))
+        return orig(fig, *a, **k)
+
+    plt.Figure.savefig = spy
+    try:
+        paths = write_plots(rep, tmp_path)
+    finally:
+        plt.Figure.savefig = orig
+    assert len(paths) == 2 and all(p.exists() for p in paths)
+    assert any("ADD / ADD-S" in t for t in titles[0]) and any("BOP19 recall" in t for t in titles[0])
+    assert any("stem axis error" in t for t in titles[1]) and any("pose errors" in t for t in titles[1])

@@ -5,7 +5,7 @@ Fruit models are symmetric about their stem axis, model +Z pointing from the fru
 in mm, OpenCV camera frame), with no file of its own (the dataset bytes stay as they are):
 
 * stem axis  a = R·ẑ, the third column of R: a unit vector in the camera frame;
-* stem point p = R·p_m + t (mm, camera frame), p_m = (0, 0, min_z + size_z) from models_info: the top of
+* stem point p = R·p_m + t (mm, camera frame), p_m = (0, 0, min_z + size_z) from models/models_info: the top of
   the model along its stem axis (for the procedural citrus the stem scar's rim; the scar is 1.5 mm deeper);
 * stem pixel  (u, v) = π(K p) in OpenCV pixel centres (NaN when the point is not in front of the camera).
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hwangmod.bop import jsonio, layout
 from hwangmod.core.geometry import project_cam
 
 STEM_AXIS_MODEL = np.array([0.0, 0.0, 1.0])  # model frame: +Z points to the peduncle
@@ -31,6 +32,13 @@ def model_stem_point(info: dict) -> np.ndarray:
 def model_stem_points(models_info: dict) -> dict[int, np.ndarray]:
     """{obj_id: model_stem_point} of a whole models_info mapping (records without a box are left out)."""
     return {int(o): model_stem_point(r) for o, r in models_info.items() if "min_z" in r and "size_z" in r}
+
+
+def dataset_stem_points(root) -> dict[int, np.ndarray]:
+    """{obj_id: model_stem_point} of a dataset, from models/models_info.json (the models it was rendered
+    with; models_eval/ is a simplified copy whose box differs by a fraction of a mm); {} when absent."""
+    p = layout.DatasetLayout(root).models_info()
+    return model_stem_points(jsonio.load_models_info(p)) if p.exists() else {}
 
 
 def stem_axis(R) -> np.ndarray:

@@ -29,7 +29,7 @@ class Model:
     symmetric: bool
     info: dict
     tree: cKDTree = field(repr=False, default=None)
-    stem: np.ndarray | None = None  # model-frame stem point (mm), the top along +Z; None: no box in models_info
+    stem: np.ndarray | None = None  # model-frame stem point (mm, :mod:`hwangmod.bop.stem`); None: unknown
 
 
 @dataclass
@@ -60,12 +60,12 @@ class SplitGT:
 def load_models(root: Path) -> dict[int, Model]:
     """{obj_id: Model} of the dataset's evaluation models (models_eval/ when present, else models/)."""
     info, meshes = bop_dataset.load_models(bop_dataset.eval_models_dir(layout.DatasetLayout(root)))
+    stems = stem.dataset_stem_points(root)  # from models/, as BopDataset: the same stem point
     out = {}
     for o, m in meshes.items():
         rec = info[o]
         sym = bool(rec.get("symmetries_continuous") or rec.get("symmetries_discrete"))
-        p = stem.model_stem_points({o: rec}).get(o)
-        out[o] = Model(m.vertices, m.faces, float(rec["diameter"]), sym, rec, cKDTree(m.vertices), p)
+        out[o] = Model(m.vertices, m.faces, float(rec["diameter"]), sym, rec, cKDTree(m.vertices), stems.get(o))
     return out
 
 
