@@ -3,19 +3,23 @@
 world-writable folder, a group-writable or foreign kernel file is refused (never loaded: a planted
 constructor does not run) and the kernel is built in a private temporary folder; a planted file that is no
 library or lacks ``sort_step`` falls back to numpy. Every case: nothing raises, ``status()`` says why, and
-``Sort()`` gives the numpy path's tracks. ``$HWANGMOD_CACHE`` points below tmp_path throughout."""
+``Sort()`` gives the numpy path's tracks. ``$HWANGMOD_CACHE`` points below tmp_path throughout. The cache
+key covers sort_kernel.c, the compiler options and the ``-D`` layout flags, which carry
+hwangmod.track.state's values (the C source defines none and does not build without them)."""
 
 import json
 import os
 import shutil
 import stat
 import subprocess
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from hwangmod.core.errors import HwangmodError
-from hwangmod.track import kernel
+from hwangmod.track import kernel, state
 from hwangmod.track.sort import Sort
 
 GCC = shutil.which("gcc")
@@ -184,3 +188,38 @@ def test_bad_kernel_files_never_raise(cache, plant, why):
     assert str(path) in s and why in s, s
     assert fn is None or "private temporary folder" in s
     _same_tracks_as_numpy()
+
+
+def test_the_cache_key_covers_the_c_source_and_the_flags(monkeypatch):
+    name = kernel.kernel_name()
+    src, flags = kernel.source(), kernel.defines()
+    monkeypatch.setattr(kernel, "source", lambda: src.replace("w * 0.5", "w * 0.25"))
+    assert kernel.kernel_name() != name  # an edit of sort_kernel.c rebuilds
+    monkeypatch.setattr(kernel, "source", lambda: src)
+    assert kernel.kernel_name() == name
+    monkeypatch.setattr(kernel.state, "Q_VEL", 0.02)  # a changed filter constant ...
+    assert kernel.defines() != flags and kernel.kernel_name() != name  # ... is a changed flag and kernel
+    monkeypatch.setattr(kernel.state, "Q_VEL", 0.01)
+    assert kernel.kernel_name() == name
+    monkeypatch.setattr(kernel, "OPTIONS", kernel.OPTIONS[:-1])
+    assert kernel.kernel_name() != name  # and so is a changed option
+
+
+def test_the_c_source_takes_its_layout_from_state_py():
+    """sort_kernel.c defines no constant of its own; the flags carry state.py's values exactly."""
+    src = kernel.source()
+    assert "sort_step" in src and "#define" not in src
+    flags = dict(f[2:].split("=") for f in kernel.defines())
+    assert int(flags["NC"]) == state.N_COLS and int(flags["T"]) == state.T.start and int(flags["HAS_T"]) == state.HAS_T
+    assert float.fromhex(flags["Q_SVEL"]) == state.Q_SVEL and float.fromhex(flags["R_SHAPE"]) == state.R_SHAPE
+    # shipped in the wheel as package data
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert "sort_kernel.c" in pyproject["tool"]["setuptools"]["package-data"]["hwangmod.track"]
+
+
+@needs_gcc
+def test_the_c_source_does_not_build_without_the_flags(tmp_path):
+    src = tmp_path / "sort_kernel.c"
+    src.write_text(kernel.source())
+    r = subprocess.run([GCC, *kernel.OPTIONS, "-o", str(tmp_path / "k.so"), str(src)], capture_output=True, text=True)
+    assert r.returncode != 0 and "passes the layout as -D flags" in r.stderr

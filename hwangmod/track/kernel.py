@@ -1,10 +1,13 @@
 """The compiled per-frame kernel of :class:`hwangmod.track.sort.Sort`: the same SORT frame as the numpy path
-(predict, IoU, the one-candidate shortcut, Kalman update, births, output, reaping) in one C function over
-the same packed state rows, called through ctypes.
+(predict, IoU, the one-candidate shortcut, Kalman update, births, output, reaping) in one C function,
+``sort_step`` in ``sort_kernel.c`` (package data beside this module), over the same packed state rows,
+called through ctypes. The C source restates no layout: :func:`defines` passes the columns and filter
+constants of :mod:`hwangmod.track.state` and this module's ctl slots as ``-D`` flags.
 
 Built on first use with the system C compiler (``$CC``, else Python's, else ``cc``; ``-O2
 -ffp-contract=off``, so no fused multiply-add changes a rounding) into ``$HWANGMOD_CACHE`` (default
-``~/.cache/hwangmod``), keyed by a hash of the source and the platform; nothing is installed. Where no compiler works the
+``~/.cache/hwangmod``), keyed by a hash of the C source, the options and ``-D`` flags and the platform
+(:func:`kernel_name`); nothing is installed. Where no compiler works the
 tracker falls back to numpy (:func:`load` returns None and :func:`status` says why).
 
 Loading a shared object runs its code, so the cache is trusted only when it is private: the folder is
@@ -16,8 +19,8 @@ lacks ``sort_step`` means the numpy path, which gives the same tracks; :func:`st
 The Hungarian step stays scipy's ``linear_sum_assignment`` (called between the kernel's two phases), so
 ties are broken exactly as in the numpy path and the published code.
 
-Units and layout as :mod:`hwangmod.track.sort`: boxes [x1, y1, x2, y2] px, one row of ``N_COLS`` doubles
-and one of 6 int64 per track. Imports numpy and the standard library only (and the C compiler, once).
+Units and layout as :mod:`hwangmod.track.state`: boxes [x1, y1, x2, y2] px, one row of ``N_COLS`` doubles
+and one of ``N_INT`` int64 per track. Imports numpy and the standard library only (and the C compiler, once).
 """
 
 from __future__ import annotations
@@ -32,214 +35,43 @@ import stat
 import subprocess
 import sysconfig
 import tempfile
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-# ctl (int64) slots shared with the C code
+from hwangmod.track import state
+
+# ctl (int64) slots, flags and output width, passed to the C code by defines()
 N, ND, PHASE, K_LSA, FRAME, MIN_HITS, MAX_AGE, NEXT_ID, FLAGS, N_OUT = range(10)
 HAS_SCORE, HAS_CLS, HAS_T = 1, 2, 4
 OUT_COLS = 10  # x1 y1 x2 y2 id score class tx ty tz
 NEED_LSA = 1
 
-SOURCE = r"""
-#include <math.h>
-#include <stdint.h>
-#include <string.h>
+OPTIONS = ("-O2", "-shared", "-fPIC", "-ffp-contract=off")
 
-#define NC 27
-/* column layout, as hwangmod/track/sort.py */
-#define POS 0
-#define VEL 4
-#define PA 8
-#define PB 12
-#define PC 16
-#define T 20
-#define TV 23
-#define SCORE 26
-#define ID 0
-#define HITS 1
-#define STREAK 2
-#define SINCE 3
-#define CLS 4
-#define HAS_T 5
 
-static const double QA[4] = {1.0, 1.0, 1.0, 1.0};
-static const double QC[4] = {0.01, 0.01, 0.0001, 0.0};
-static const double RB[4] = {1.0, 1.0, 10.0, 10.0};
+def source() -> str:
+    """The C source, ``sort_kernel.c`` (package data beside this module)."""
+    return resources.files(__package__).joinpath("sort_kernel.c").read_text(encoding="utf-8")
 
-static void state_box(const double *s, double *b) {
-    double w = sqrt(s[2] * s[3]);
-    double hw = w * 0.5, hh = (s[2] / w) * 0.5;
-    b[0] = s[0] - hw; b[1] = s[1] - hh; b[2] = s[0] + hw; b[3] = s[1] + hh;
-}
 
-static void copy_track(double *st, int64_t *iv, int to, int from) {
-    if (to != from) {
-        memcpy(st + (size_t)to * NC, st + (size_t)from * NC, NC * sizeof(double));
-        memcpy(iv + (size_t)to * 6, iv + (size_t)from * 6, 6 * sizeof(int64_t));
-    }
-}
+def defines() -> list[str]:
+    """The ``-D`` flags that give the C source its layout: the state rows' columns and the filter constants
+    from :mod:`hwangmod.track.state`, this module's ctl slots, flags and output width. Floats are written
+    as C99 hexadecimal literals, which the compiler reads exactly (a decimal literal may be rounded either
+    way), so the C constants are the numpy path's bit for bit."""
+    cols = {"NC": state.N_COLS, "NI": state.N_INT, "SCORE": state.SCORE, "ID": state.ID, "HITS": state.HITS,
+            "STREAK": state.STREAK, "SINCE": state.SINCE, "CLS": state.CLS, "HAS_T": state.HAS_T}
+    cols.update({name: getattr(state, name).start for name in ("POS", "VEL", "PA", "PB", "PC", "T", "TV")})
+    ctl = {"CTL_N": N, "CTL_ND": ND, "CTL_PHASE": PHASE, "CTL_K_LSA": K_LSA, "CTL_FRAME": FRAME,
+           "CTL_MIN_HITS": MIN_HITS, "CTL_MAX_AGE": MAX_AGE, "CTL_NEXT_ID": NEXT_ID, "CTL_FLAGS": FLAGS,
+           "CTL_N_OUT": N_OUT}
+    ints = {**cols, **ctl, "FLAG_SCORE": HAS_SCORE, "FLAG_CLS": HAS_CLS, "FLAG_T": HAS_T, "OUT_COLS": OUT_COLS,
+            "NEED_LSA": NEED_LSA}
+    floats = {name: getattr(state, name) for name in ("Q_POS", "Q_VEL", "Q_SVEL", "R_POS", "R_SHAPE")}
+    return [f"-D{k}={int(v)}" for k, v in ints.items()] + [f"-D{k}={float(v).hex()}" for k, v in floats.items()]
 
-/* ctl: n nd phase k_lsa frame min_hits max_age next_id flags n_out; par: thr alpha beta tiny p0_pos p0_vel
-   phase 0: predict, IoU, shortcut; returns 1 when the caller must run the Hungarian step on iou (nd x n)
-   and call again with phase 1 and the assignment in asg (rows then cols); otherwise finishes the frame. */
-int sort_step(double *st, int64_t *iv, const double *det, const double *score, const int64_t *cls,
-              const double *tt, double *pred, double *iou, int64_t *asg, int64_t *work, double *out,
-              int64_t *ctl, const double *par) {
-    int n = (int)ctl[0], nd = (int)ctl[1];
-    double thr = par[0];
-    int64_t *mt = work;            /* matched track per detection, -1 none, -2 dropped by the gate */
-    int64_t *order = work + nd;    /* unmatched detections, in the order they become tracks */
-    int nm = 0, nu = 0;
-    if (ctl[2] == 0) {
-        int keep = 0;
-        for (int i = 0; i < n; i++) {
-            double *s = st + (size_t)i * NC;
-            int64_t *v = iv + (size_t)i * 6;
-            if (s[6] + s[2] <= 0.0) s[6] = 0.0;
-            for (int q = 0; q < 4; q++) {
-                double pa = s[PA + q], pb = s[PB + q], pc = s[PC + q];
-                s[POS + q] = s[POS + q] + s[VEL + q];
-                s[PA + q] = pa + 2.0 * pb + pc + QA[q];
-                s[PB + q] = pb + pc;
-                s[PC + q] = pc + QC[q];
-            }
-            for (int k = 0; k < 3; k++) s[T + k] = s[T + k] + s[TV + k];
-            if (v[SINCE] > 0) v[STREAK] = 0;
-            v[SINCE] += 1;
-            double *b = pred + (size_t)keep * 4;
-            state_box(s, b);
-            if (isnan(b[0]) || isnan(b[1]) || isnan(b[2]) || isnan(b[3])) continue;
-            copy_track(st, iv, keep, i);
-            keep++;
-        }
-        n = keep;
-        ctl[0] = n;
-        for (int d = 0; d < nd; d++) {
-            const double *a = det + (size_t)d * 4;
-            double area_a = (a[2] - a[0]) * (a[3] - a[1]);
-            for (int t = 0; t < n; t++) {
-                const double *b = pred + (size_t)t * 4;
-                double xx1 = a[0] > b[0] ? a[0] : b[0], yy1 = a[1] > b[1] ? a[1] : b[1];
-                double xx2 = a[2] < b[2] ? a[2] : b[2], yy2 = a[3] < b[3] ? a[3] : b[3];
-                double w = xx2 - xx1, h = yy2 - yy1;
-                w = w > 0.0 ? w : 0.0; h = h > 0.0 ? h : 0.0;  /* np.maximum(0, x): NaN stays NaN */
-                if (isnan(xx2 - xx1)) w = NAN;
-                if (isnan(yy2 - yy1)) h = NAN;
-                double inter = w * h;
-                double uni = area_a + (b[2] - b[0]) * (b[3] - b[1]) - inter;
-                double den = (uni > par[3] || isnan(uni)) ? uni : par[3];
-                iou[(size_t)d * n + t] = inter / den;
-            }
-        }
-        for (int d = 0; d < nd; d++) mt[d] = -1;
-        if (n > 0 && nd > 0) {
-            int rmax = 0, cmax = 0;
-            for (int d = 0; d < nd; d++) {
-                int c = 0;
-                for (int t = 0; t < n; t++) c += iou[(size_t)d * n + t] > thr;
-                if (c > rmax) rmax = c;
-            }
-            for (int t = 0; t < n; t++) {
-                int c = 0;
-                for (int d = 0; d < nd; d++) c += iou[(size_t)d * n + t] > thr;
-                if (c > cmax) cmax = c;
-            }
-            if (!(rmax == 1 && cmax == 1)) return 1;
-            for (int d = 0; d < nd; d++)
-                for (int t = 0; t < n; t++)
-                    if (iou[(size_t)d * n + t] > thr) mt[d] = t;
-        }
-        for (int d = 0; d < nd; d++) if (mt[d] < 0) order[nu++] = d;
-    } else {
-        int k = (int)ctl[3];
-        for (int d = 0; d < nd; d++) mt[d] = -1;
-        for (int j = 0; j < k; j++) {
-            int64_t d = asg[j], t = asg[k + j];
-            mt[d] = iou[(size_t)d * n + t] >= thr ? t : -2;
-        }
-        for (int d = 0; d < nd; d++) if (mt[d] == -1) order[nu++] = d;
-        for (int j = 0; j < k; j++) if (mt[asg[j]] == -2) order[nu++] = asg[j];
-    }
-    int64_t flags = ctl[8];
-    double alpha = par[1], beta = par[2];
-    for (int d = 0; d < nd; d++) {
-        if (mt[d] < 0) continue;
-        nm++;
-        double *s = st + (size_t)mt[d] * NC;
-        int64_t *v = iv + (size_t)mt[d] * 6;
-        const double *bx = det + (size_t)d * 4;
-        double w = bx[2] - bx[0], h = bx[3] - bx[1];
-        double z[4] = {bx[0] + w / 2.0, bx[1] + h / 2.0, w * h, w / h};
-        for (int q = 0; q < 4; q++) {
-            double a = s[PA + q], b = s[PB + q], c = s[PC + q];
-            double S = a + RB[q];
-            double k0 = a / S, k1 = b / S;
-            double y = z[q] - s[POS + q];
-            s[POS + q] = s[POS + q] + k0 * y;
-            s[VEL + q] = s[VEL + q] + k1 * y;
-            double m = 1.0 - k0, bk = b - k1 * a, kr = k0 * RB[q];
-            double nc = (c - k1 * b) - k1 * bk + k1 * RB[q] * k1;
-            s[PA + q] = m * a * m + kr * k0;
-            s[PB + q] = m * bk + kr * k1;
-            s[PC + q] = nc;
-        }
-        v[HITS] += 1; v[STREAK] += 1; v[SINCE] = 0;
-        if (flags & 2) v[CLS] = cls[d];
-        if (flags & 1) s[SCORE] = score[d];
-        if (flags & 4) {
-            const double *nt = tt + (size_t)d * 3;
-            for (int j = 0; j < 3; j++) {
-                double r = nt[j] - s[T + j];
-                if (v[HAS_T] == 0) { s[T + j] = nt[j]; s[TV + j] = 0.0; }
-                else { s[T + j] = s[T + j] + alpha * r; s[TV + j] = s[TV + j] + beta * r; }
-            }
-            v[HAS_T] = 1;
-        }
-    }
-    (void)nm;
-    for (int j = 0; j < nu; j++) {
-        int d = (int)order[j];
-        double *s = st + (size_t)n * NC;
-        int64_t *v = iv + (size_t)n * 6;
-        const double *bx = det + (size_t)d * 4;
-        memset(s, 0, NC * sizeof(double));
-        memset(v, 0, 6 * sizeof(int64_t));
-        double w = bx[2] - bx[0], h = bx[3] - bx[1];
-        s[0] = bx[0] + w / 2.0; s[1] = bx[1] + h / 2.0; s[2] = w * h; s[3] = w / h;
-        for (int q = 0; q < 4; q++) s[PA + q] = par[4];
-        for (int q = 0; q < 3; q++) s[PC + q] = par[5];
-        s[SCORE] = (flags & 1) ? score[d] : 1.0;
-        v[ID] = ctl[7]++;
-        if (flags & 2) v[CLS] = cls[d];
-        if (flags & 4) { for (int k = 0; k < 3; k++) s[T + k] = tt[(size_t)d * 3 + k]; v[HAS_T] = 1; }
-        n++;
-    }
-    int64_t frame = ctl[4], min_hits = ctl[5], max_age = ctl[6];
-    int no = 0;
-    for (int i = n - 1; i >= 0; i--) {
-        double *s = st + (size_t)i * NC;
-        int64_t *v = iv + (size_t)i * 6;
-        if (v[SINCE] < 1 && (v[STREAK] >= min_hits || frame <= min_hits)) {
-            double *o = out + (size_t)no * 10;
-            state_box(s, o);
-            o[4] = (double)v[ID]; o[5] = s[SCORE]; o[6] = (double)v[CLS];
-            for (int k = 0; k < 3; k++) o[7 + k] = v[HAS_T] ? s[T + k] : NAN;
-            no++;
-        }
-    }
-    int keep = 0;
-    for (int i = 0; i < n; i++) {
-        if (iv[(size_t)i * 6 + SINCE] > max_age) continue;
-        copy_track(st, iv, keep, i);
-        keep++;
-    }
-    ctl[0] = keep;
-    ctl[9] = no;
-    return 0;
-}
-"""
 
 _CACHE: dict = {}
 
@@ -254,8 +86,10 @@ def cache_dir() -> Path:
 
 
 def kernel_name() -> str:
-    """The kernel's file name: a hash of the source and the platform, so an edit or another machine rebuilds."""
-    digest = hashlib.sha256(f"{SOURCE}{platform.machine()}{platform.system()}".encode()).hexdigest()[:16]
+    """The kernel's file name: a hash of the C source, the compiler options and ``-D`` flags and the
+    platform, so an edit of the source or of the layout, or another machine, rebuilds."""
+    key = "\0".join([source(), *OPTIONS, *defines(), platform.machine(), platform.system()])
+    digest = hashlib.sha256(key.encode()).hexdigest()[:16]
     return f"sort_kernel-{digest}{sysconfig.get_config_var('SHLIB_SUFFIX') or '.so'}"
 
 
@@ -276,15 +110,15 @@ def untrusted(path: Path, kind: str) -> str | None:
 
 
 def _build(path: Path) -> None:
-    """Compile :data:`SOURCE` to ``path``, atomically: to a fresh temporary name in the same folder, made
+    """Compile :func:`source` with :data:`OPTIONS` and :func:`defines` to ``path``, atomically: to a fresh temporary name in the same folder, made
     private (0700, whatever the umask), then ``os.replace``; a failed compile leaves nothing behind."""
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "sort_kernel.c"
-        src.write_text(SOURCE)
+        src.write_text(source(), encoding="utf-8")
         fd, out = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
         os.close(fd)
         try:
-            subprocess.run([_compiler(), "-O2", "-shared", "-fPIC", "-ffp-contract=off", "-o", out, str(src), "-lm"],
+            subprocess.run([_compiler(), *OPTIONS, *defines(), "-o", out, str(src), "-lm"],
                            check=True, capture_output=True, timeout=120)
             os.chmod(out, 0o700)
             os.replace(out, path)
@@ -372,7 +206,7 @@ class KernelRunner:
 
     def _grow(self, cap, cap_d, cap_iou):
         if cap > self.cap:
-            st, iv = np.zeros((cap, self.n_cols)), np.zeros((cap, 6), np.int64)
+            st, iv = np.zeros((cap, self.n_cols)), np.zeros((cap, state.N_INT), np.int64)
             if self.cap:
                 st[:self.n], iv[:self.n] = self.st[:self.n], self.iv[:self.n]
             self.st, self.iv = st, iv

@@ -26,19 +26,32 @@ from scipy.optimize import linear_sum_assignment
 
 from hwangmod.core.boxes import _TINY, iou_matrix
 from hwangmod.core.errors import HwangmodError
+from hwangmod.track.state import (
+    CLS,
+    HAS_T,
+    HITS,
+    ID,
+    N_COLS,
+    N_INT,
+    P0_POS,
+    P0_VEL,
+    PA,
+    PB,
+    PC,
+    POS,
+    QA,
+    QC,
+    RB,
+    SCORE,
+    SINCE,
+    STREAK,
+    TV,
+    VEL,
+    T,
+)
 
-# filterpy's matrices as SORT sets them. F couples (u, u̇), (v, v̇), (s, ṡ); H observes u, v, s, r; P0, Q, R
-# are diagonal. So P stays block-diagonal: a 2x2 block for (u, u̇), the same for (v, v̇) (identical noise,
-# identical start), a 2x2 block for (s, ṡ) and a scalar for r. The filter below runs those blocks in closed
-# form, which is the full 7x7 filter exactly (zeros stay zeros), at a fraction of the cost.
-Q_POS, Q_VEL, Q_SVEL = 1.0, 0.01, 0.0001  # Q = diag(1, 1, 1, 1, .01, .01, 1e-4)
-R_POS, R_SHAPE = 1.0, 10.0  # R = diag(1, 1, 10, 10)
-P0_POS, P0_VEL = 10.0, 10000.0  # P0 = diag(10, 10, 10, 10, 1e4, 1e4, 1e4)
-# Four uniform 2x2 blocks side by side, one per measured quantity u, v, s, r, each [[pa, pb], [pb, pc]]
-# over (value, rate); r has no rate, which the same formulas give with pb = pc = 0 and no rate noise.
-_QA = np.array([Q_POS, Q_POS, Q_POS, Q_POS])
-_QC = np.array([Q_VEL, Q_VEL, Q_SVEL, 0.0])
-_RB = np.array([R_POS, R_POS, R_SHAPE, R_SHAPE])
+# The packed state rows (column layout) and the filter constants live in hwangmod.track.state, shared with
+# the compiled kernel; P stays block-diagonal, so the filter runs 2x2 blocks in closed form (see there).
 
 
 def bbox_to_z(b: np.ndarray) -> np.ndarray:
@@ -78,12 +91,6 @@ class Tracks:
         return len(self.ids)
 
 
-# Column layout of the per-track float state (one row per track, one gather / scatter per update):
-POS, VEL, PA, PB, PC, T, TV, SCORE = slice(0, 4), slice(4, 8), slice(8, 12), slice(12, 16), slice(16, 20), \
-    slice(20, 23), slice(23, 26), 26
-N_COLS = 27
-# integer state: id, hits, hit streak, frames since update, class, has-translation
-ID, HITS, STREAK, SINCE, CLS, HAS_T = range(6)
 
 
 def _predict_map():
@@ -97,7 +104,7 @@ def _predict_map():
     for k in range(3):
         A[TV.start + k, T.start + k] = 1.0  # t += ṫ
     b = np.zeros(N_COLS)
-    b[PA], b[PC] = _QA, _QC
+    b[PA], b[PC] = QA, QC
     return A, b
 
 
@@ -123,7 +130,7 @@ class Sort:
         # values u, v, s, r and rates u̇, v̇, ṡ, 0; per quantity the covariance block [[pa, pb], [pb, pc]]
         # (the rate of r is never excited: pb = pc = 0); translation t (mm) and its rate per frame; score
         self.st = np.zeros((0, N_COLS))
-        self.iv = np.zeros((0, 6), np.int64)
+        self.iv = np.zeros((0, N_INT), np.int64)
         self._run = None
         self.kernel = kernel or os.environ.get("HWANGMOD_SORT_KERNEL") or "auto"
         if self.kernel not in KERNELS:
@@ -229,15 +236,15 @@ class Sort:
         st = self.st[ti]
         z = bbox_to_z(boxes[di])
         a, b, c = st[:, PA], st[:, PB], st[:, PC]
-        S = a + _RB
+        S = a + RB
         k0, k1 = a / S, b / S
         y = z - st[:, POS]
         st[:, POS] += k0 * y
         st[:, VEL] += k1 * y
         m = 1.0 - k0
         bk = b - k1 * a
-        kr = k0 * _RB
-        nc = (c - k1 * b) - k1 * bk + k1 * _RB * k1
+        kr = k0 * RB
+        nc = (c - k1 * b) - k1 * bk + k1 * RB * k1
         st[:, PA], st[:, PB], st[:, PC] = m * a * m + kr * k0, m * bk + kr * k1, nc
         iv = self.iv
         iv[ti, HITS] += 1
@@ -263,7 +270,7 @@ class Sort:
         st[:, PA] = P0_POS
         st[:, PC.start:PC.start + 3] = P0_VEL
         st[:, SCORE] = 1.0 if scores is None else scores
-        iv = np.zeros((k, 6), np.int64)
+        iv = np.zeros((k, N_INT), np.int64)
         iv[:, ID] = np.arange(self._next_id, self._next_id + k)
         self._next_id += k
         if classes is not None:
