@@ -91,7 +91,7 @@ LEAVES = {
     "mesh leaf": (["x.ply"], "hwangmod.mesh.cli"), "mesh branch": (["x.ply"], "hwangmod.mesh.cli"),
     "render": (["j.toml"], "hwangmod.farm.cli"), "jobs status": (["j.toml"], "hwangmod.farm.cli"),
     "merge": (["o", "a"], "hwangmod.farm.cli"),
-    "validate": (["d"], "hwangmod.validate.cli"), "stats": (["d"], "hwangmod.stats"),
+    "validate": (["d"], "hwangmod.validate.cli"), "stats": (["d"], "hwangmod.stats.cli"),
     "eval poses": (["r.csv", "--dataset", "d", "--split", "s"], "hwangmod.evaluate.cli"),
     "eval ripeness": (["r.csv", "--dataset", "d", "--split", "s"], "hwangmod.evaluate.cli"),
     "eval tracking": (["t", "--dataset", "d", "--split", "s"], "hwangmod.evaluate.cli"),

@@ -1,4 +1,4 @@
-"""``hwangmod stats``: what is in a BOP dataset, per split and per class (JSON files only, no images).
+"""``hwangmod stats DATASET``: what is in a BOP dataset, per split and per class (JSON files only, no images).
 
 Per class: images it is visible in (the valid-poses rule), instances, instances per image, visib_fract
 histogram and occlusion bands (hidden = 0, < 0.1, 0.1-0.5, 0.5-0.9, >= 0.9), camera distance ‖cam_t_m2c‖
@@ -9,8 +9,6 @@ not grow with the dataset; distance and box quantiles are exact to the bin width
 
 from __future__ import annotations
 
-import json
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -233,24 +231,3 @@ def write_plots(stats: dict, out_dir) -> list[Path]:
         plt.close(fig)
         written.append(p)
     return written
-
-
-def add_parser(sub) -> None:
-    """Register the ``stats`` subcommand on an argparse subparsers object."""
-    p = sub.add_parser("stats", help="class, occlusion, distance and box statistics of a BOP dataset")
-    p.add_argument("dataset", help="BOP dataset folder")
-    p.add_argument("--split", action="append", help="split to summarise (repeat for several; default: all)")
-    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
-    p.add_argument("--plots", metavar="OUT_DIR", help="write PNG plots (classes, occlusion, distance, boxes) there")
-    p.set_defaults(func=run)
-
-
-def run(args) -> int:
-    """``hwangmod stats``: print the table (or ``--json``); ``--plots DIR`` also writes PNG figures."""
-    stats = dataset_stats(args.dataset, args.split)
-    if args.plots:
-        for p in write_plots(stats, args.plots):
-            print(f"wrote {p}", file=sys.stderr)
-    clean = {s: {k: v for k, v in st.items() if k != "_raw"} for s, st in stats.items()}
-    print(json.dumps(clean, indent=1) if args.json else format_table(clean))
-    return 0
