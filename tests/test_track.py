@@ -251,3 +251,14 @@ def test_track_command_and_tracking_eval(sequence_ds, tmp_path, capsys):
     assert rep["num_switches"] == 0 and rep["num_false_positives"] == 0
     assert rep["idf1"] > 0.8 and rep["mota"] > 0.7
     assert main(["track", str(sequence_ds), "--split", "train_pbr", "--from-gt", "--out", str(out), "--drop", "1.5"]) == 2
+
+
+def test_the_public_face_resolves_to_the_defining_modules():
+    import hwangmod.track as track
+    from hwangmod.track import harvest, sort
+
+    public = {"Sort": sort, "Tracks": sort, "TrackInputError": sort, "HarvestPlanner": harvest, "plan_frame": harvest}
+    assert {n for n in dir(track) if not n.startswith("__")} == set(public)
+    assert all(getattr(track, n) is getattr(m, n) for n, m in public.items())
+    with pytest.raises(AttributeError):
+        track.ReferenceSort  # noqa: B018  (the oracle lives in tests/, not in the package)
