@@ -6,9 +6,11 @@ x = [u, v, s, r, u̇, v̇, ṡ] (box centre, area, aspect ratio w/h), IoU cost, 
 an IoU gate (0.3), ``max_age``, ``min_hits``, and the guard that zeroes ṡ when the predicted area would
 become negative. The filter matrices are filterpy's (P0 = diag(10, 10, 10, 10, 1e4, 1e4, 1e4),
 R = diag(1, 1, 10, 10), Q = diag(1, 1, 1, 1, .01, .01, 1e-4)), with its Joseph-form update.
-All tracks live in arrays (state (n,7), covariance (n,7,7)), so a frame costs a fixed number of numpy
-calls instead of a Python object per track. ``kernel="c"`` (the default where a C compiler works) runs the
-same frame, on the same packed rows, in one compiled function (:mod:`hwangmod.track.kernel`), bit for bit.
+All tracks live in packed arrays, one row per track (column layout and filter constants in
+:mod:`hwangmod.track.state`; P stays block-diagonal, so the filter runs 2x2 blocks in closed form), so a
+frame costs a fixed number of numpy calls instead of a Python object per track. ``kernel="c"`` (the
+default where a C compiler works) runs the same frame, on the same packed rows, in one compiled function
+(:mod:`hwangmod.track.kernel`, C source ``sort_kernel.c``), bit for bit.
 
 Detections: ``(N, 4)`` boxes ``[x1, y1, x2, y2]`` (px), optional scores, classes (obj_id) and 3D
 translations (camera frame, mm), which tracks keep: the class of the last detection, and the translation
@@ -49,9 +51,6 @@ from hwangmod.track.state import (
     VEL,
     T,
 )
-
-# The packed state rows (column layout) and the filter constants live in hwangmod.track.state, shared with
-# the compiled kernel; P stays block-diagonal, so the filter runs 2x2 blocks in closed form (see there).
 
 
 def bbox_to_z(b: np.ndarray) -> np.ndarray:
