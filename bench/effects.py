@@ -25,10 +25,8 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report, spread  # noqa: E402
 from hwangmod.farm.job import job_toml, load_job  # noqa: E402
-from hwangmod.farm.runner import job_obj_ids  # noqa: E402
 from hwangmod.render.exr import linear_to_srgb8  # noqa: E402
 from hwangmod.render.raster_engine import RasterEngine  # noqa: E402
-from hwangmod.scene.assets import load_assets  # noqa: E402
 from hwangmod.scene.sampler import sample_scene  # noqa: E402
 from hwangmod.sensor import effects as fx  # noqa: E402
 
@@ -44,8 +42,7 @@ def scene_inputs(tmp: Path):
                             sequence={"enabled": True, "start_mm": 500.0, "end_mm": 300.0},
                             effects=dict.fromkeys(EFFECTS, True)))
     spec = load_job(job)
-    j = spec.job
-    assets = load_assets(j["models"], j["occluders"], job_obj_ids(spec), j["models_eval"], spec.path)
+    assets = spec.assets()
     scene = sample_scene(spec.preset, spec.sampling(), assets, 0)
     eng = RasterEngine(spec.render)
     eng.build(scene, assets)

@@ -76,10 +76,10 @@ if __name__ == "__main__":
                      "peak_MiB_per_process": 0.0})
         long_job = write_job(d, a.long, 160, 120, 4)
         from hwangmod.farm.job import load_job
-        from hwangmod.farm.runner import make_renderer
+        from hwangmod.render import create_engine
 
         spec = load_job(long_job, out=d / "long")
-        renderer = make_renderer(spec.render)
+        renderer = create_engine(spec.render)
         mem = []
         for k in range(a.long):
             render_job(spec, progress=False, scene_indices=[k], renderer=renderer, finalize=False)

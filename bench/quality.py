@@ -104,13 +104,10 @@ class Bench:
         from render import _job
 
         from hwangmod.farm.job import load_job
-        from hwangmod.farm.runner import job_obj_ids
-        from hwangmod.scene.assets import load_assets
 
         job_args = SimpleNamespace(scenes=a.scenes, width=a.width, height=a.height, samples=1, adaptive=0.0)
         self.job = load_job(_job(tmp, job_args, preset, name=preset))
-        j = self.job.job
-        self.assets = load_assets(j["models"], j["occluders"], job_obj_ids(self.job), j["models_eval"], self.job.path)
+        self.assets = self.job.assets()
         self.a, self.preset = a, preset
         self.base = dict(self.job.render, denoiser="oidn")
 

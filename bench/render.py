@@ -58,15 +58,12 @@ print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), 
 MEMORY = r"""
 import json, os, sys
 from pathlib import Path
-from hwangmod.farm import runner
+from hwangmod.farm.runner import render_job
 page = os.sysconf("SC_PAGE_SIZE") / 2**20
 mem = []
-record_done = runner._record_done
-def recording(*args, **kw):  # called once after each completed scene
-    record_done(*args, **kw)
+def sample(k, summary):  # after each completed scene
     mem.append(int(Path("/proc/self/statm").read_text().split()[1]) * page)
-runner._record_done = recording
-runner.render_job(sys.argv[1], out=sys.argv[2], progress=False)
+render_job(sys.argv[1], out=sys.argv[2], progress=False, on_scene_done=sample)
 print("BENCH_JSON " + json.dumps({"rss_mb": mem}))
 """
 
@@ -76,15 +73,13 @@ import json, sys
 from pathlib import Path
 from hwangmod.bop.layout import DatasetLayout
 from hwangmod.farm.job import load_job
-from hwangmod.farm.runner import job_obj_ids
 from hwangmod.core.geometry import M_PER_MM, blender_matrix_world
 from hwangmod.render.blender import BlenderRenderer
-from hwangmod.scene.assets import load_assets
 from hwangmod.scene.spec import load_spec
 import bpy
 job, data, out = load_job(sys.argv[1]), Path(sys.argv[2]), Path(sys.argv[3])
 j = job.job
-assets = load_assets(j["models"], j["occluders"], job_obj_ids(job), j["models_eval"], job.path)
+assets = job.assets()
 renderer = BlenderRenderer(job.render)
 scenes = []
 for k in range(j["scenes"]):

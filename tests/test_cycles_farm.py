@@ -20,9 +20,10 @@ import pytest
 from conftest import needs_bpy, write_job
 from hwangmod.bop import layout
 from hwangmod.cli import main
+from hwangmod.farm.bookkeeping import RUNNING_DIR, TMP_PREFIX, marker_path, read_marker, state_dir
 from hwangmod.farm.executors import JobArgs, run_local
 from hwangmod.farm.job import load_job
-from hwangmod.farm.runner import RUNNING_DIR, TMP_PREFIX, job_obj_ids, marker_path, read_marker, render_job, state_dir
+from hwangmod.farm.runner import render_job
 from hwangmod.farm.status import job_status
 from hwangmod.validate import validate_dataset
 
@@ -91,12 +92,10 @@ def _combined(renderer) -> np.ndarray:
 def test_float_combined_pass_bit_identical_across_thread_counts(tmp_path):
     """Below the 8-bit encoding: the linear float RGB of one view, 1 thread vs 2, is equal bit for bit."""
     from hwangmod.render.blender import BlenderRenderer
-    from hwangmod.scene.assets import load_assets
     from hwangmod.scene.sampler import sample_scene
 
     spec = load_job(_job(tmp_path, "f", scenes=1))
-    j = spec.job
-    assets = load_assets(j["models"], j["occluders"], job_obj_ids(spec), j["models_eval"], spec.path)
+    assets = spec.assets()
     scene = sample_scene(spec.preset, spec.sampling(), assets, 0)
     out = []
     for threads in (1, 2):

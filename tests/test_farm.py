@@ -18,11 +18,13 @@ import pytest
 from conftest import write_job
 from hwangmod.bop import layout
 from hwangmod.cli import main
+from hwangmod.farm.bookkeeping import marker_path, read_marker
 from hwangmod.farm.executors import JobArgs, run_dask, run_local
 from hwangmod.farm.merge import merge
-from hwangmod.farm.runner import marker_path, read_marker, render_job
+from hwangmod.farm.runner import render_job
 from hwangmod.farm.shards import shard_from_env, shard_scenes
 from hwangmod.farm.status import job_status
+from hwangmod.render.raster_engine import RasterEngine
 from hwangmod.validate import validate_dataset
 
 SCENES = 5
@@ -198,21 +200,17 @@ def test_bad_shard_values_one_line_exit_2(tmp_path, capsys, monkeypatch, argv, e
     assert not (tmp_path / "out-bad" / "train_pbr").exists() or not any((tmp_path / "out-bad" / "train_pbr").iterdir())
 
 
-class _Flaky:
-    """A renderer that crashes on one scene (by its number of fruit) and otherwise rasterises."""
+class _Flaky(RasterEngine):
+    """A renderer that crashes on one scene (by its index) and otherwise rasterises."""
 
     def __init__(self, fail_scene):
-        from hwangmod.render.raster_engine import RasterEngine
-
-        self.inner, self.fail = RasterEngine({}), fail_scene
+        super().__init__({})
+        self.fail = fail_scene
 
     def build(self, spec, assets):
         if spec["scene_index"] == self.fail:
             raise RuntimeError("simulated Cycles crash")
-        self.inner.build(spec, assets)
-
-    def render_view(self, view):
-        return self.inner.render_view(view)
+        super().build(spec, assets)
 
 
 def test_failed_scene_is_recorded_and_redone(reference, tmp_path, capsys):

@@ -186,10 +186,13 @@ def test_other_signals_during_a_render_do_not_end_it(tmp_path):
                 time.sleep(0.05)
                 return self.inner.render_view(view)
 
-        from hwangmod.farm.runner import make_renderer
+            def __getattr__(self, name):  # the rest of the Engine contract: the inner engine's
+                return getattr(self.inner, name)
+
+        from hwangmod.render import create_engine
 
         spec = load_job(job)
-        s = render_job(spec, progress=False, renderer=Poke(make_renderer(spec.render)))
+        s = render_job(spec, progress=False, renderer=Poke(create_engine(spec.render)))
         assert s.scenes_done == 2 and len(seen) == 2
     finally:
         signal.signal(signal.SIGUSR1, old)

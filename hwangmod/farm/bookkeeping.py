@@ -15,8 +15,21 @@
   (130 for Ctrl-C, 143 for SIGTERM). A scene being written is abandoned in its temporary folder, which the
   next run removes, so a rerun resumes to the same bytes.
 
-Progress markers, done/failed records and claims all live in ``<out>/.hwangmod/<split>/``, never inside
-scene folders.
+* complete scenes — job scene k is the folder ``<split>/<k:06d>``; it is written as
+  ``<split>/.tmp-<k:06d>-<pid>/`` and renamed into place, so it is complete exactly when that folder exists
+  (:func:`complete_scenes`); a run removes stale temporary folders of its own scenes (:func:`clean_stale_tmp`).
+* progress markers — while a run is inside a scene, ``running/<host>-<pid>.json`` says which scene and
+  stage (``sample``, ``build``, ``render`` with its view, ``write``, then ``done``) it is in, rewritten
+  atomically before each stage (:class:`ProgressMarker`). A killed run leaves it behind as the record of
+  where it died (the next run on that host removes markers of dead processes); a normal end removes it.
+* done / failed records — ``done/<k>.json`` (timings, host, pid, shard: ``hwangmod jobs status``) and
+  ``failed/<k>.txt`` (the error line of a scene that raised).
+* the finalize record — ``finalize.json``: what rebuilding the split's shared files needs (image size, K,
+  depth scale, the models folders, the classes, min_visib_fract), so ``hwangmod merge`` can finalise a
+  shard folder that was never finalised (:func:`write_finalize_record`, :func:`read_finalize_record`).
+
+Progress markers, done/failed records, claims and the finalize record all live in
+``<out>/.hwangmod/<split>/``, never inside scene folders, so they cannot break determinism.
 """
 
 from __future__ import annotations
@@ -24,11 +37,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import signal
 import socket
 import sys
 import threading
 import time
+import traceback
 from importlib import metadata
 from pathlib import Path
 
@@ -39,6 +54,9 @@ from hwangmod.sensor import effects
 
 STATE_DIR = ".hwangmod"
 CLAIMS_DIR = "claims"
+RUNNING_DIR = "running"
+TMP_PREFIX = ".tmp-"
+FINALIZE_RECORD = "finalize.json"
 CLAIM_STALE_S = 3600.0  # a claim from another host not refreshed for this long is taken over
 # the distributions whose version can change a dataset's bytes (bpy carries Cycles and OIDN)
 BYTE_PACKAGES = ("numpy", "scipy", "trimesh", "opencv-contrib-python-headless", "pymeshlab", "fast-simplification",
@@ -48,6 +66,168 @@ MADE_WITH = "made_with"
 
 def state_dir(root, split: str) -> Path:
     return Path(root) / STATE_DIR / split
+
+
+# ------------------------------------------------------------------ complete scenes, temporary folders
+def complete_scenes(spec) -> set[int]:
+    """The job scenes (0 .. scenes-1) whose folder exists in the job's output split."""
+    split_dir = spec.out / spec.job["split"]
+    if not split_dir.is_dir():
+        return set()
+    names = {d.name for d in split_dir.iterdir() if layout.SCENE_DIR_RE.match(d.name)}
+    return {k for k in range(spec.job["scenes"]) if layout.scene_name(k) in names}
+
+
+def tmp_scene_dir(split_dir: Path, k: int, suffix: str = "") -> Path:
+    """The temporary folder this process writes scene k into (``suffix``: a second one, e.g. "-old")."""
+    return split_dir / f"{TMP_PREFIX}{layout.scene_name(k)}-{os.getpid()}{suffix}"
+
+
+def scenes_in_progress(split_dir: Path) -> list[int]:
+    """The scenes that have a temporary folder (in progress, or left by a killed run), ascending."""
+    names = {d.name[len(TMP_PREFIX):len(TMP_PREFIX) + 6] for d in split_dir.iterdir()
+             if d.name.startswith(TMP_PREFIX)} if split_dir.is_dir() else set()
+    return sorted(int(x) for x in names if x.isdigit())
+
+
+def clean_stale_tmp(split_dir: Path, scenes=None) -> int:
+    """Remove temporary scene folders left by killed runs (only those of ``scenes`` when given)."""
+    own = None if scenes is None else {layout.scene_name(k) for k in scenes}
+    n = 0
+    if split_dir.is_dir():
+        for d in split_dir.iterdir():
+            if d.name.startswith(TMP_PREFIX) and d.is_dir():
+                if own is None or d.name[len(TMP_PREFIX):len(TMP_PREFIX) + 6] in own:
+                    shutil.rmtree(d, ignore_errors=True)
+                    n += 1
+    return n
+
+
+# ------------------------------------------------------------------ progress markers
+def marker_path(root, split: str, pid: int | None = None, host: str | None = None) -> Path:
+    """The progress marker of process ``pid`` (default: this one) on ``host`` (default: this machine)."""
+    host = socket.gethostname() if host is None else host
+    return state_dir(root, split) / RUNNING_DIR / f"{host}-{os.getpid() if pid is None else pid}.json"
+
+
+def read_marker(path) -> dict | None:
+    """{"scene", "stage", "view", "host", "pid", "time"} of a progress marker, None if absent or unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+class ProgressMarker:
+    """Writes this process's progress marker (see the module docstring); ``close()`` removes it. Each
+    ``set`` also refreshes this process's claim on the scene."""
+
+    def __init__(self, root, split: str):
+        self.path, self.root, self.split = marker_path(root, split), root, split
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+
+    def set(self, scene: int, stage: str, view: int | None = None) -> None:
+        refresh_claim(self.root, self.split, scene)
+        rec = {"scene": scene, "stage": stage, "view": view, "host": socket.gethostname(), "pid": os.getpid(),
+               "time": time.time()}
+        write_text_atomic(self.path, json.dumps(rec))
+
+    def close(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def clean_stale_markers(root, split: str) -> int:
+    """Remove progress markers that processes of this host, now dead, left behind."""
+    d = state_dir(root, split) / RUNNING_DIR
+    host, n = socket.gethostname(), 0
+    for p in d.glob("*.json") if d.is_dir() else []:
+        rec = read_marker(p)
+        if rec is None or rec.get("host") != host or rec.get("pid") == os.getpid():
+            continue
+        try:
+            os.kill(int(rec["pid"]), 0)
+        except ProcessLookupError:
+            p.unlink(missing_ok=True)
+            n += 1
+        except (OSError, ValueError, TypeError):
+            continue  # alive under another user, or not a pid: leave it
+    return n
+
+
+# ------------------------------------------------------------------ done / failed records
+def record_done(root, split: str, k: int, t0: float, views: int, shard) -> None:
+    """Scene k is complete: its timings (``t0``: its start, epoch s), host, pid and shard; no failure left."""
+    d = state_dir(root, split)
+    (d / "done").mkdir(parents=True, exist_ok=True)
+    rec = {"scene": k, "images": views, "started": t0, "finished": time.time(), "host": socket.gethostname(),
+           "pid": os.getpid(), "shard": list(shard) if shard else None}
+    write_text_atomic(d / "done" / f"{k:06d}.json", json.dumps(rec))
+    (d / "failed" / f"{k:06d}.txt").unlink(missing_ok=True)
+
+
+def record_failure(root, split: str, k: int, exc: BaseException) -> str:
+    """Scene k raised ``exc``: its one-line error (type, message, file:line) recorded and printed."""
+    d = state_dir(root, split) / "failed"
+    d.mkdir(parents=True, exist_ok=True)
+    frame = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+    where = f" ({Path(frame.filename).name}:{frame.lineno})" if frame else ""
+    line = f"{type(exc).__name__}: {exc}{where}".replace("\n", " ")
+    write_text_atomic(d / f"{k:06d}.txt", line + "\n")
+    print(f"hwangmod: scene {k} failed: {line}", file=sys.stderr)
+    return line
+
+
+def done_records(root, split: str) -> list[dict]:
+    """Every readable done record of the split (any scene), in scene order."""
+    d = state_dir(root, split) / "done"
+    out = []
+    for p in sorted(d.glob("*.json")) if d.is_dir() else []:
+        try:
+            out.append(json.loads(p.read_text()))
+        except (OSError, ValueError):
+            continue
+    return out
+
+
+def failures(root, split: str) -> dict[int, str]:
+    """{scene: error line} of every recorded failure of the split."""
+    d = state_dir(root, split) / "failed"
+    return {int(p.stem): p.read_text().strip() for p in sorted(d.glob("*.txt"))} if d.is_dir() else {}
+
+
+# ------------------------------------------------------------------ the finalize record
+def finalize_inputs(spec) -> dict:
+    """The keyword arguments of :func:`hwangmod.bop.writer.finalize_split` for a job, beside root and split:
+    image size, K, depth scale, the models folders, the class map and min_visib_fract."""
+    r = spec.render
+    return {"obj_ids": spec.classes(), "width": r["width"], "height": r["height"], "K": spec.K(),
+            "depth_scale": r["depth_scale"],
+            "models_dirs": dict(zip(layout.MODEL_KINDS, (spec.job["models"], spec.job["models_eval"]))),
+            "min_visib_fract": spec.annotate["min_visib_fract"]}
+
+
+def write_finalize_record(spec) -> None:
+    """``finalize.json`` of the job's split (JSON of :func:`finalize_inputs`, plus the job file's path)."""
+    f = finalize_inputs(spec)
+    rec = {**f, "obj_ids": f["obj_ids"].to_json(), "K": [[float(x) for x in row] for row in f["K"]],
+           "job": str(spec.path)}
+    p = state_dir(spec.out, spec.job["split"]) / FINALIZE_RECORD
+    p.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(p, json.dumps(rec, sort_keys=True))
+
+
+def read_finalize_record(root, split: str) -> dict | None:
+    """The finalize record of a split as :func:`finalize_inputs` gives it (a ClassMap, a K array) plus
+    ``job``; None when absent or unreadable."""
+    import numpy as np
+
+    from hwangmod.core.classes import parse_classes
+
+    try:
+        rec = json.loads((state_dir(root, split) / FINALIZE_RECORD).read_text())
+        return {**rec, "obj_ids": parse_classes(rec["obj_ids"]), "K": np.asarray(rec["K"], float)}
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 # ------------------------------------------------------------------ made_with: what a scene's bytes depend on

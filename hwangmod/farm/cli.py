@@ -55,9 +55,11 @@ def _add_jobs(sub) -> None:
 
 
 def _add_merge(sub) -> None:
-    p = sub.add_parser("merge", help="merge datasets rendered into separate folders")
+    p = sub.add_parser("merge", help="merge datasets rendered into separate folders (finalised or not: shards "
+                       "rendered with --shard I/N --out DIR merge as they are)")
     p.add_argument("out", help="the merged dataset folder (created)")
-    p.add_argument("sources", nargs="+", metavar="DIR", help="dataset folders to merge, in order")
+    p.add_argument("sources", nargs="+", metavar="DIR", help="dataset folders to merge, in order (shards of one job "
+                   "keep their scene ids; others are renumbered in this order)")
     p.add_argument("--link", action="store_true", help="hard-link files instead of copying")
     p.set_defaults(func=run_merge)
 
@@ -134,7 +136,8 @@ def run_merge(args) -> int:
 
     r = merge(args.out, args.sources, link=args.link)
     print(f"merged {r['sources']} datasets -> {r['output']}: "
-          + ", ".join(f"{s} {n} scenes" for s, n in r["scenes"].items()))
+          + ", ".join(f"{s} {n} scenes" for s, n in r["scenes"].items())
+          + (" (parts of one job: scene ids kept)" if r["kept_ids"] else ""))
     if r["versions_differ"]:
         print("hwangmod: warning: the merged scenes were made with different library versions, so the same job "
               "would not give these bytes again: " + "; ".join(f"{k} {', '.join(v)}" for k, v in

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hwangmod.core.errors import HwangmodError, require
+from hwangmod.farm.bookkeeping import complete_scenes, state_dir
 from hwangmod.farm.job import JobSpec, load_job
-from hwangmod.farm.runner import RenderSummary, complete_scenes, finalize_job, peak_rss_mib, state_dir
+from hwangmod.farm.runner import RenderSummary, finalize_job, peak_rss_mib
 from hwangmod.farm.shards import shard_scenes
 
 EXIT_BAD_INPUT = 2

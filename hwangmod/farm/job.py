@@ -10,7 +10,10 @@ import json
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from hwangmod.bop import jsonio, layout
+from hwangmod.bop.dataset import load_classes
 from hwangmod.bop.layout import eval_models_beside
+from hwangmod.core.classes import ClassMap
 from hwangmod.core.config import Field as F
 from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
 from hwangmod.core.errors import SpecError
@@ -107,6 +110,31 @@ class JobSpec:
 
         c = self.camera
         return intrinsics(c["fx"], c["fy"], c["cx"], c["cy"])
+
+    def classes(self) -> ClassMap:
+        """The job's class map: ``<models>/classes.json`` checked against its models (absent: obj 1 ripe,
+        obj 2 unripe), limited to the preset's ``[fruit] classes``; it iterates like the sorted obj_ids the
+        job renders. A map naming a model that does not exist, or an unknown class, is a FormatError
+        naming the file (exit 2); a class without a model a SpecError on ``fruit.classes``."""
+        models = Path(self.job["models"])
+        info = models / layout.MODELS_INFO
+        obj_ids = sorted(jsonio.load_models_info(info)) if info.exists() else None
+        cm = load_classes(models, obj_ids)
+        wanted = set(self.preset["fruit"]["classes"])
+        keep = [o for o in cm if cm[o] in wanted]
+        missing = sorted(wanted - {cm[o] for o in keep})
+        if missing:
+            raise SpecError(f"class {missing[0]!r} has no model in {models}", self.path, "fruit.classes")
+        return cm.restrict(keep)
+
+    def assets(self, classes: ClassMap | None = None):
+        """The meshes the job's scenes are built from (:class:`hwangmod.scene.assets.SceneAssets`): the
+        models of ``classes`` (default :meth:`classes`), their eval models and the occluder meshes."""
+        from hwangmod.scene.assets import load_assets
+
+        j = self.job
+        return load_assets(j["models"], j["occluders"], self.classes() if classes is None else classes,
+                           j["models_eval"], self.path)
 
     def sampling(self) -> SamplingInputs:
         """What the scene sampler takes from this job: seed, views per scene, image size, K and the

@@ -1,41 +1,27 @@
 """``hwangmod jobs status JOB``: scenes done / total, images, images/hour, ETA, failed scenes.
 
-Reads only the output folder: complete scene folders, temporary folders of scenes in progress, and the
-book-keeping in ``<out>/.hwangmod/<split>/`` (done/*.json timings, failed/*.txt error lines). A split is
+Reads only the output folder, through :mod:`hwangmod.farm.bookkeeping`: complete scene folders, temporary
+folders of scenes in progress, and the book-keeping in ``<out>/.hwangmod/<split>/`` (done records' timings,
+failed scenes' error lines). A split is
 finalized when every scene is complete and its valid-poses summary exists.
 Images/hour is the job's aggregate rate over the span of the recorded scenes (all shards together).
 """
 
 from __future__ import annotations
 
-import json
-
 from hwangmod.bop.layout import DatasetLayout
+from hwangmod.farm import bookkeeping as bk
 from hwangmod.farm.job import JobSpec, load_job
-from hwangmod.farm.runner import TMP_PREFIX, complete_scenes, state_dir
 
 
 def job_status(job, out=None, scenes=None, seed=None) -> dict:
     spec: JobSpec = job if isinstance(job, JobSpec) else load_job(job, out=out, scenes=scenes, seed=seed)
     split, total, views = spec.job["split"], spec.job["scenes"], spec.job["views"]
-    done = complete_scenes(spec)
+    done = bk.complete_scenes(spec)
     dl = DatasetLayout(spec.out)
-    sd = state_dir(spec.out, split)
-    recs = []
-    for p in sorted((sd / "done").glob("*.json")) if (sd / "done").is_dir() else []:
-        try:
-            recs.append(json.loads(p.read_text()))
-        except (OSError, ValueError):
-            continue
-    recs = [r for r in recs if r.get("scene") in done]
-    failed = {}
-    for p in sorted((sd / "failed").glob("*.txt")) if (sd / "failed").is_dir() else []:
-        k = int(p.stem)
-        if k not in done:
-            failed[k] = p.read_text().strip()
-    split_dir = dl.split_dir(split)
-    running = sorted({d.name[len(TMP_PREFIX):len(TMP_PREFIX) + 6] for d in split_dir.iterdir()
-                      if d.name.startswith(TMP_PREFIX)}) if split_dir.is_dir() else []
+    recs = [r for r in bk.done_records(spec.out, split) if r.get("scene") in done]
+    failed = {k: line for k, line in bk.failures(spec.out, split).items() if k not in done}
+    running = bk.scenes_in_progress(dl.split_dir(split))
     rate = None
     if recs:
         span = max(r["finished"] for r in recs) - min(r["started"] for r in recs)
@@ -47,7 +33,7 @@ def job_status(job, out=None, scenes=None, seed=None) -> dict:
         "scenes_total": total, "scenes_done": len(done), "images_done": len(done) * views,
         "images_total": total * views, "images_per_hour": rate,
         "eta_s": left_images / rate * 3600 if rate and left_images else (0.0 if not left_images else None),
-        "in_progress": [int(x) for x in running if x.isdigit()], "failed": failed,
+        "in_progress": running, "failed": failed,
         "finalized": dl.valid_poses_summary(split).exists() and len(done) == total,
     }
 

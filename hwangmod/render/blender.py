@@ -22,7 +22,7 @@ from hwangmod.render.device import select_device
 from hwangmod.render.exr import read_passes
 from hwangmod.scene.index_pass import DOME_ID, OCCLUDER_ID0, fruit_index
 from hwangmod.scene.render_settings import DENOISERS
-from hwangmod.scene.spec import SceneSpec, View
+from hwangmod.scene.spec import Passes, SceneSpec, View
 
 
 def _bpy():
@@ -71,7 +71,9 @@ def needs_label_pass(render_cfg: dict) -> bool:
 
 
 class BlenderRenderer:
-    """One per process: ``build(spec, assets)`` builds a scene, ``render_view(view)`` renders one view.
+    """The Cycles :class:`hwangmod.scene.spec.Engine`, one per process: ``build(spec, assets)`` builds a
+    scene, ``render_view(view)`` renders one view -> :class:`~hwangmod.scene.spec.Passes`, ``close()``
+    removes its temporary EXR folder. ``device`` is the Cycles device found at the first build.
 
     RGB uses the job's pixel filter (Blackman-Harris 1.5 px by default: anti-aliased edges). Depth and index
     come from a second, 1-sample render of the same built scene at LABEL_FILTER_WIDTH_PX (see
@@ -210,7 +212,10 @@ class BlenderRenderer:
         sc.collection.objects.link(self.cam)
         sc.camera = self.cam
 
-    def render_view(self, view: View) -> dict:
+    def close(self) -> None:
+        self._tmp.cleanup()
+
+    def render_view(self, view: View) -> Passes:
         """Render one view -> passes (see :func:`hwangmod.render.exr.read_passes`)."""
         from mathutils import Matrix
 

@@ -13,7 +13,7 @@ import numpy as np
 from hwangmod.core.raster import rasterize
 from hwangmod.render.exr import srgb8_to_linear
 from hwangmod.scene.index_pass import OCCLUDER_ID0, fruit_index
-from hwangmod.scene.spec import SceneSpec, View, posed_meshes
+from hwangmod.scene.spec import Passes, SceneSpec, View, posed_meshes
 
 SKY_RGB = np.array([150, 180, 210], np.uint8)
 KIND_RGB = {k: np.array(c, float) for k, c in {  # flat colour per occluder kind
@@ -22,7 +22,12 @@ KIND_RGB = {k: np.array(c, float) for k, c in {  # flat colour per occluder kind
 
 
 class RasterEngine:
-    """Same interface as BlenderRenderer: ``build(spec, assets)`` then ``render_view(view)`` per view."""
+    """An :class:`hwangmod.scene.spec.Engine`: ``build(spec, assets)``, then ``render_view(view)`` per view
+    -> :class:`~hwangmod.scene.spec.Passes`, ``close()``. Reports no device ("") and no label render (its
+    labels are the pixel-centre raster itself)."""
+
+    device = ""
+    label_seconds = 0.0
 
     def __init__(self, render_cfg: dict):
         self.cfg = render_cfg
@@ -41,7 +46,10 @@ class RasterEngine:
             out[OCCLUDER_ID0 + j] = KIND_RGB.get(o["kind"], KIND_RGB["leaf"])
         return out
 
-    def render_view(self, view: View) -> dict:
+    def close(self) -> None:
+        self.spec = self.assets = None
+
+    def render_view(self, view: View) -> Passes:
         im = self.spec["image"]
         K, W, H = np.asarray(im["K"], float), im["width"], im["height"]
         meshes, ids = posed_meshes(self.spec["fruits"], self.spec["occluders"], self.assets,

@@ -12,6 +12,9 @@ intrinsic matrix in pixels with pixel i centred at u = i.
 Index-pass ids (the instance image every renderer produces): 0 = sky / nothing, fruit with gt_id g =
 ``FRUIT_ID0 + g``, occluder j (``spec["occluders"][j]``) = ``OCCLUDER_ID0 + j``, background dome = ``DOME_ID``.
 
+:class:`Passes` is what a renderer returns for one view (:class:`RunnerPasses` with what the runner
+adds), :class:`Engine` the interface every renderer implements (build a spec, render its views, close; its device and label-render seconds).
+
 :class:`SamplingInputs` is what the sampler needs from a job (the job spec produces it with
 ``JobSpec.sampling()``); the sampler reads nothing else from the job.
 
@@ -21,7 +24,7 @@ This module may import numpy, hwangmod.core.geometry and hwangmod.bop (JSON I/O)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, NotRequired, TypedDict
+from typing import Literal, NotRequired, Protocol, TypedDict, runtime_checkable
 
 import numpy as np
 
@@ -190,6 +193,50 @@ class SceneSpec(TypedDict):
     background: Background
     views: list[View]
     sequence: NotRequired[Sequence]
+
+
+class Passes(TypedDict):
+    """What an :class:`Engine` renders for one view (image size H x W of the spec's ``image``): every
+    engine returns these four keys. The runner adds the :class:`RunnerPasses` keys and drops
+    ``rgb_linear`` once the camera effects have used it (3.7 MB a 640x480 view)."""
+
+    rgb: np.ndarray  # (H, W, 3) uint8 sRGB: what rgb/ stores (after the camera effects, when on)
+    rgb_linear: np.ndarray  # (H, W, 3) float32 linear 0..1, the same image before the sRGB encoding
+    depth_mm: np.ndarray  # (H, W) float64 planar depth (camera z) in mm at pixel centres, 0 = no surface
+    index: np.ndarray  # (H, W) int32 index-pass ids at pixel centres (SKY_ID, fruit_index(g), OCCLUDER_ID0 + j ...)
+
+
+class RunnerPasses(Passes, total=False):
+    """A view's passes as the annotator and writer get them (``total=False``: these keys only when on)."""
+
+    depth_noisy_mm: np.ndarray  # (H, W) float64 mm, the depth sensor model ([depth_noise])
+    jpeg_quality: int | None  # the camera effects' JPEG quality for this image ([effects] jpeg)
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """A renderer of SceneSpecs, one per process (``hwangmod.render.create_engine`` makes the job's):
+
+    * ``build(spec, assets)`` prepares one scene (``assets``: a SceneAssets giving ``models[obj_id].mesh``
+      and ``occluder_shape(o)``); then ``render_view(view)`` renders each of ``spec["views"]`` in turn, with
+      the spec's K and image size, and returns its :class:`Passes`; ``close()`` frees what the engine holds
+      (temporary files), after which it is not used again.
+    * What it reports: ``device`` — where it renders, for the summary line ("CPU", "OPTIX (NVIDIA H100 …)";
+      "" for an engine with nothing to say, until its first ``build``); ``label_seconds`` — seconds spent so
+      far in a separate label render (Cycles with an RGB filter wider than the label filter; else 0.0),
+      which the runner books as its own stage, apart from the RGB render.
+
+    Passes follow the spec's conventions: OpenCV pixel centres, planar depth, the index-pass ids above.
+    Only ``render/`` implements engines; they read the spec, never the sampler."""
+
+    device: str
+    label_seconds: float
+
+    def build(self, spec: SceneSpec, assets) -> None: ...
+
+    def render_view(self, view: View) -> Passes: ...
+
+    def close(self) -> None: ...
 
 
 @dataclass(frozen=True, eq=False)
