@@ -16,7 +16,7 @@ from hwangmod.evaluate import pose_error as pe  # noqa: E402
 from hwangmod.farm.runner import render_job  # noqa: E402
 from hwangmod.pose.augment import augment_6d  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, project_centre, translation_from_centre  # noqa: E402
-from hwangmod.pose.losses import transformation_loss  # noqa: E402
+from hwangmod.pose.losses import stem_axis_loss, transformation_loss  # noqa: E402
 from hwangmod.pose.model import EfficientPose, PoseConfig  # noqa: E402
 from hwangmod.pose.predict import Predictor  # noqa: E402
 from hwangmod.pose.train import Trainer  # noqa: E402
@@ -40,12 +40,68 @@ def test_heads_shapes_and_gradients():
         out = m(x)
         assert out["cls"].shape == (2, 2, 12, 16) and out["box"].shape == (2, 4, 12, 16)
         assert out["trans"].shape == (2, 3, 12, 16) and out["rot"].shape == (2, 3, 12, 16)
+        # the initialisation the trainer relies on: the focal prior 0.01 everywhere, the identity rotation
+        assert torch.allclose(torch.sigmoid(out["cls"]).mean(), torch.tensor(0.01), atol=0.005)
+        assert torch.equal(out["rot"], torch.zeros_like(out["rot"]))
         loss = sum(v.float().pow(2).mean() + v.mean() for v in out.values())
         loss.backward()
         for name, p in m.named_parameters():
             assert p.grad is not None and torch.isfinite(p.grad).all(), name
     small, big = (sum(p.numel() for p in EfficientPose(PoseConfig(phi=k)).parameters()) for k in (0, 2))
     assert big > 1.5 * small and PoseConfig(phi=2).resolution == 192  # compound scaling
+
+
+def test_decode_reads_the_heads_back_as_geometry():
+    """Hand-set head outputs at one cell -> the class, score, centre pixel, depth, rotation and box that the
+    head definitions imply (model docstring), computed here by hand."""
+    import math
+
+    from hwangmod.pose.predict import decode
+
+    h, w = 12, 16
+    out = {"cls": torch.full((1, 2, h, w), -9.0), "box": torch.zeros(1, 4, h, w), "trans": torch.zeros(1, 3, h, w),
+           "rot": torch.zeros(1, 3, h, w)}
+    out["cls"][0, 1, 3, 5] = 2.0
+    out["trans"][0, :, 3, 5] = torch.tensor([0.25, -0.25, math.log(0.4)])
+    out["rot"][0, :, 3, 5] = torch.tensor([0.0, 0.0, math.pi / 2])
+    out["box"][0, :, 3, 5] = torch.tensor([math.log(2.0), math.log(1.0), math.log(2.0), math.log(3.0)])
+    K = np.array([[100.0, 0, 63.5], [0, 100.0, 47.5], [0, 0, 1]])
+    (o, score, box, R, t), = decode(out, K, min_score=0.5, class_obj_ids=(1, 2))
+    assert o == 2 and score == pytest.approx(1 / (1 + math.exp(-2.0)), rel=1e-6)
+    u, v = (5 + 0.5 + 0.25) * 8, (3 + 0.5 - 0.25) * 8  # 46, 26 px
+    assert np.allclose(t, [(u - 63.5) / 100 * 400, (v - 47.5) / 100 * 400, 400.0], atol=1e-3)
+    assert np.allclose(R, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-6)
+    cx, cy = 44.0, 28.0
+    assert np.allclose(box, [cx - 16, cy - 8, cx + 16, cy + 24], atol=1e-4)
+    assert decode(out, K, min_score=0.95) == []
+
+
+def test_stem_axis_loss_hand_cases_and_it_turns_the_stem():
+    """1 - cos of the stem tilt; blind to a spin about the stem; and where the symmetric point loss on a
+    sphere barely sees a 71 deg tilt, this loss alone brings the stem back."""
+    eye = torch.eye(3)[None].double()
+
+    def R(aa):
+        return axis_angle_to_matrix(torch.tensor([aa], dtype=torch.float64))
+
+    assert stem_axis_loss(R([np.radians(60), 0, 0]), eye).item() == pytest.approx(0.5)
+    assert stem_axis_loss(R([0, np.pi / 2, 0]), eye).item() == pytest.approx(1.0)
+    assert stem_axis_loss(R([np.pi, 0, 0]), eye).item() == pytest.approx(2.0)
+    assert stem_axis_loss(R([np.pi, 0, 0]), eye, sign_invariant=True).item() == pytest.approx(0.0, abs=1e-12)
+    assert stem_axis_loss(R([0, 0, 2.0]), eye).item() == pytest.approx(0.0, abs=1e-12)
+    sphere = torch.nn.functional.normalize(torch.randn(1, 400, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(0)), dim=-1) * 30
+    aa = torch.tensor([[1.2, 0.3, 0.0]], dtype=torch.float64, requires_grad=True)  # ~71 deg tilt
+    adds = transformation_loss(axis_angle_to_matrix(aa), torch.zeros(1, 3).double(), eye, torch.zeros(1, 3).double(),
+                               sphere, torch.tensor([True]))
+    assert adds.item() < 0.05 * 60.0  # a 71 deg tilt: under 5 % of the diameter, the sampling's own spacing
+    opt = torch.optim.Adam([aa], lr=0.05)
+    for _ in range(150):
+        opt.zero_grad()
+        loss = stem_axis_loss(axis_angle_to_matrix(aa), eye).sum()
+        loss.backward()
+        opt.step()
+    tilt = np.degrees(np.arccos(axis_angle_to_matrix(aa.detach())[0, 2, 2].item()))
+    assert tilt < 2.0, tilt
 
 
 def test_translation_from_centre_is_the_pinhole_inverse():
@@ -173,7 +229,7 @@ def test_tiny_overfit_recovers_training_poses(ds, tmp_path):
     assert h[-1]["loss"] < 0.35 * h[0]["loss"], (h[0]["loss"], h[-1]["loss"])
     pred = Predictor(tmp_path / "run", min_score=0.2)
     data = BopDataset(ds, "train_pbr")
-    errs, correct, n = [], 0, 0
+    errs, stems, correct, n = [], [], 0, 0
     for k in range(len(data)):
         it = data[k]
         g = int(np.argmax(it["visib_fract"]))
@@ -185,10 +241,13 @@ def test_tiny_overfit_recovers_training_poses(ds, tmp_path):
         assert dets, k
         d = min(dets, key=lambda d: np.linalg.norm(d.t - it["t"][g]))
         errs.append(np.linalg.norm(d.t - it["t"][g]))
+        stems.append(np.degrees(np.arccos(np.clip(d.R[:, 2] @ it["stem_axis"][g], -1, 1))))
         correct += d.obj_id == it["obj_ids"][g]
     assert n >= 3 and correct == n
     # measured ~1-2 mm; the bound leaves room for other CPUs' floating point
     assert np.median(errs) < 8.0 and max(errs) < 25.0, errs
+    # the stem loss makes the rotation head learn the stem (a random axis: median 90 deg)
+    assert np.median(stems) < 10.0, stems  # measured 1.7-2.3 deg
 
 
 def test_checkpoint_round_trip_resume_and_determinism(ds, tmp_path):

@@ -109,6 +109,23 @@ def test_depth_fit_keeps_the_network_t_without_enough_depth():
     assert not used and np.array_equal(t1, t)
 
 
+@pytest.mark.parametrize("factor,used", [(1.14, True), (0.86, True), (1.16, False), (0.84, False)])
+def test_depth_fit_gate_is_15_percent_of_the_network_length(factor, used):
+    """The surface is where geometry puts it; the network's |t0| is off by a factor. Within the gate
+    (|s - s0| <= 15 % of s0 at 400 mm, i.e. 60 mm > the 30 mm floor) the fit moves t onto the true centre
+    (exact for a sphere); outside it the network's t is kept."""
+    sphere = (30.0, 30.0, 30.0)
+    R, t = np.eye(3), np.array([15.0, -10.0, 400.0 * factor])
+    t0 = t / factor  # same ray, length 400 mm-ish: |t - t0| = |factor - 1| * |t0|
+    depth = ellipsoid_depth(R, t, sphere)
+    t1, ok = fit_translation(depth, K, R, t0, ellipsoid_points(sphere), lateral=False)
+    assert ok is used
+    if used:
+        assert np.linalg.norm(t1 - t) < 1e-6 < np.linalg.norm(t0 - t)  # moved onto the GT
+    else:
+        assert np.array_equal(t1, t0)
+
+
 def test_network_input_layout_and_refusals():
     img = np.full((4, 5, 3), 255, np.uint8)
     d = np.zeros((4, 5), np.float32)
@@ -220,7 +237,12 @@ def test_cuda_training_with_mixed_precision(ds, tmp_path):
     assert np.isfinite(h[-1]["loss"]) and h[-1]["loss"] < h[0]["loss"] * 1.5
     p = Predictor(tmp_path / "cuda", device="cuda", min_score=0.0)
     it = BopDataset(ds, "train_pbr", depth="auto")[0]
-    assert p.predict(it["image"], it["K"], it["depth"]) is not None
+    on_gpu = p.predict(it["image"], it["K"], it["depth"])
+    on_cpu = Predictor(tmp_path / "cuda", device="cpu", min_score=0.0).predict(it["image"], it["K"], it["depth"])
+    assert on_gpu and len(on_gpu) == len(on_cpu)  # min_score 0: every heatmap peak, the same peaks
+    for a, b in zip(on_gpu, on_cpu):
+        assert a.obj_id == b.obj_id and abs(np.linalg.det(a.R) - 1) < 1e-4 and np.isfinite(a.t).all()
+        assert np.allclose(a.R, b.R, atol=1e-3) and np.linalg.norm(a.t - b.t) < 1.0  # the same weights, fp32 both
 
 
 def test_train_paper_preset_and_held_out_predict(ds, tmp_path, capsys):
