@@ -113,7 +113,7 @@ def cycles(args, tmp: Path) -> list[dict]:
         st = doc["stages"]
         rows.append({"preset": preset, "images": n, "size": f"{args.width}x{args.height}", "spp": args.samples,
                      "sample s/scene": f"{st['sample'] / args.scenes:.2f}", "build s/scene": f"{st['build'] / args.scenes:.2f}",
-                     "render s/image": f"{st['render'] / n:.2f}", "annotate+write s/image": f"{st['annotate+write'] / n:.3f}",
+                     "render s/image": f"{st['render'] / n:.2f}", "annotate+write s/image": f"{(st['annotate'] + st['write']) / n:.3f}",
                      "process wall s": f"{wall:.1f}"})
     v, o = (float(r["render s/image"]) for r in rows)
     rows.append({"preset": "orchard / volume", "render s/image": f"{o / v:.2f}"})
