@@ -227,9 +227,31 @@ def test_export_yolo_of_lmo_uses_nearest_rotations(fixtures, tmp_path, capsys):
     assert "replaced by their nearest rotation (off a rotation by up to" in err
     assert len(list((tmp_path / "y/labels/train").glob("*.txt"))) == 4
     with pytest.raises(HwangmodError, match="needs the dataset's masks"):
+        from hwangmod.export.yolo import export_yolo
+
+        export_yolo(fixtures[1], tmp_path / "s", task="segment")
+
+
+def test_export_coco_without_masks_gives_boxes_from_gt_info(fixtures, tmp_path, capsys):
+    lmo = fixtures[1]
+    assert main(["export", "coco", str(lmo), str(tmp_path / "c")]) == 0
+    err = capsys.readouterr().err
+    assert "1 of 1 scenes have no masks: their annotations carry boxes" in err
+    doc = json.loads((tmp_path / "c/annotations/instances_test.json").read_text())
+    infos = jsonio.load_scene_gt_info(lmo / "test/000002/scene_gt_info.json")
+    want = {(im["im_id"], g): gi for im in doc["images"] for g, gi in enumerate(infos[im["im_id"]])
+            if gi["px_count_visib"] > 0}
+    anns = {(next(i["im_id"] for i in doc["images"] if i["id"] == a["image_id"]), a["gt_id"]): a
+            for a in doc["annotations"]}
+    assert anns.keys() == want.keys() and len(anns) > 10
+    for k, a in anns.items():
+        x, y, w, h = want[k]["bbox_visib"]  # BOP w = x2 - x1; COCO's is one more
+        assert a["bbox"] == [x, y, w + 1, h + 1] and a["area"] == want[k]["px_count_visib"]
+        assert "segmentation" not in a
+    with pytest.raises(HwangmodError, match="--amodal needs the dataset's masks"):
         from hwangmod.export.coco import export_coco
 
-        export_coco(fixtures[1], tmp_path / "c")
+        export_coco(lmo, tmp_path / "c2", amodal=True)
 
 
 def test_eval_poses_of_lmo_ground_truth_is_perfect(fixtures, tmp_path, capsys):
@@ -336,3 +358,95 @@ def test_rgb_format_is_checked_against_its_folder(lmo, bp, kind):
                 "16bit": "got 16-bit with 3 channel(s)"}[kind]
     errs = [f for f in validate_dataset(root).findings if f.severity == "error"]
     assert [(f.file, f.message.split("got ")[-1]) for f in errs] == [(str(p.relative_to(root)), want.split("got ")[-1])]
+
+
+# ---------------------------------------------------------------- gray sensors, any class names
+
+
+def _to_gray(root, split="test/000002"):
+    """BOP's gray-sensor layout (ITODD): the camera images in gray/, 8-bit single-channel PNG, no rgb/."""
+    import cv2
+
+    d = root / split
+    (d / "gray").mkdir()
+    for p in sorted((d / "rgb").iterdir()):
+        cv2.imwrite(str(d / "gray" / p.name), cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))
+    shutil.rmtree(d / "rgb")
+    return d / "gray"
+
+
+def test_gray_folder_is_checked_like_rgb(lmo, capsys):
+    import cv2
+
+    before = sorted(f.line() for f in validate_dataset(lmo).findings)  # LM-O's own warnings and notes
+    gray = _to_gray(lmo)
+    rc, lines = _lines(capsys, "validate", str(lmo))
+    assert rc == 0 and not any(line.startswith("error") for line in lines), lines
+    assert sorted(f.line() for f in validate_dataset(lmo).findings) == before
+    rep = validate_dataset(lmo)
+    assert rep.images_checked == 4 and rep.images_decoded == 4
+    first, second, third = sorted(gray.iterdir())[:3]
+    cv2.imwrite(str(first), cv2.cvtColor(cv2.imread(str(first)), cv2.COLOR_BGR2BGRA))  # 4 channels
+    second.write_bytes(second.read_bytes()[:-30])  # truncated
+    third.unlink()
+    errs = {f.file: f.message for f in validate_dataset(lmo).findings if f.severity == "error"}
+    rel = lambda p: str(p.relative_to(lmo))  # noqa: E731
+    assert errs[rel(first)] == "gray image must be 8- or 16-bit with 1 channel, got 8-bit with 4 channel(s)"
+    assert "truncated" in errs[rel(second)]
+    assert errs[rel(third)] == "gray image is missing"
+    assert len(errs) == 3, errs
+
+
+def test_an_rgb_image_in_a_gray_folder_and_a_gray_one_in_rgb(bp):
+    """Both folders in one scene: each image is checked against its own folder's format."""
+    import cv2
+
+    d = bp / "train_pbr/000000"
+    (d / "gray").mkdir()
+    for p in sorted((d / "rgb").iterdir()):
+        cv2.imwrite(str(d / "gray" / (p.stem + ".png")), cv2.imread(str(p), cv2.IMREAD_GRAYSCALE))
+    assert validate_dataset(bp).errors == 0
+    g = sorted((d / "gray").iterdir())[0]
+    cv2.imwrite(str(g), cv2.imread(str(sorted((d / "rgb").iterdir())[0])))  # 3 channels in gray/
+    errs = [(f.file, f.message) for f in validate_dataset(bp).findings if f.severity == "error"]
+    assert errs == [(str(g.relative_to(bp)), "gray image must be 8- or 16-bit with 1 channel, got 8-bit with 3 "
+                                            "channel(s)")]
+
+
+def test_classes_json_may_name_any_classes(bp, tmp_path, capsys):
+    """classes.json naming classes that are not citrus: every command names them, none says ripe."""
+    (bp / "classes.json").write_text('{"1": "lemon", "2": "lemon", "3": "leaf_marker"}')
+    rc, lines = _lines(capsys, "validate", str(bp))
+    assert rc == 0 and not any(line.startswith(("error", "warning")) for line in lines), lines
+    st = dataset_stats(bp)["train_pbr"]["classes"]
+    assert list(st) == ["lemon", "leaf_marker"] and st["lemon"]["obj_ids"] == [1, 2]
+    assert st["lemon"]["instances"] + st["leaf_marker"]["instances"] == 18
+    assert main(["export", "coco", str(bp), str(tmp_path / "coco")]) == 0
+    doc = json.loads((tmp_path / "coco/annotations/instances_train_pbr.json").read_text())
+    assert [(c["id"], c["name"], c["supercategory"]) for c in doc["categories"]] == [
+        (1, "lemon", "object"), (2, "leaf_marker", "object")]
+    assert {a["obj_id"]: a["category_id"] for a in doc["annotations"]} == {1: 1, 2: 1, 3: 2}
+    assert main(["export", "yolo", str(bp), str(tmp_path / "yolo"), "--val", "0"]) == 0
+    assert yaml.safe_load((tmp_path / "yolo/data.yaml").read_text())["names"] == {0: "lemon", 1: "leaf_marker"}
+    capsys.readouterr()
+    gts = {int(sid.name): jsonio.load_scene_gt(sid / "scene_gt.json", check_rotation=False)
+           for sid in sorted((bp / "train_pbr").iterdir())}
+    rows = [{"scene_id": s, "im_id": im, "obj_id": g["obj_id"], "score": 1.0, "R": g["cam_R_m2c"],
+             "t": g["cam_t_m2c"], "time": 0.01} for s, by_im in gts.items() for im, lst in by_im.items() for g in lst]
+    save_results(tmp_path / "gt_bp-train_pbr.csv", rows)
+    rc, lines = _lines(capsys, "eval", "poses", str(tmp_path / "gt_bp-train_pbr.csv"), "--dataset", str(bp),
+                       "--split", "train_pbr", "--json")
+    assert rc == 0
+    acc = json.loads("\n".join(lines))["accuracy"]
+    assert set(acc) == {"lemon", "leaf_marker", "mean"} and acc["mean"]["ADD"] == 100.0
+
+
+@pytest.mark.parametrize("text,msg", [('{"1": "lemon tree"}', "may not contain white space"),
+                                      ('{"1": ""}', "must have 1 to 64 characters"),
+                                      ('{"1": 7}', "class must be a string"),
+                                      ('{"1": "a:b"}', "may not contain")])
+def test_classes_json_bad_names(bp, capsys, text, msg):
+    (bp / "classes.json").write_text(text)
+    assert main(["stats", str(bp)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "classes.json" in err and msg in err

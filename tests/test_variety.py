@@ -61,7 +61,7 @@ def test_class_map_reader_and_errors(tmp_path):
     cm = load_classes(SIZES)
     assert cm.obj_ids_of("ripe") == [1, 3, 5] and cm.index(4) == 1 and cm.index(5) == 0
     for text, msg in [('{"1": "ripe", "9": "unripe"}', "obj_id 9 .* does not exist"),
-                      ('{"1": "ripe", "2": "green"}', "unknown class 'green'"),
+                      ('{"1": "ripe", "2": "green fruit"}', "class 'green fruit' may not contain"),
                       ('{"1": "ripe", ', "not valid JSON"), ('["ripe"]', "expected a non-empty object"),
                       ('{"1": "ripe"}', "has no class")]:
         (tmp_path / "classes.json").write_text(text)
@@ -262,8 +262,8 @@ def test_no_classes_json_behaves_as_today(tmp_path):
 def test_bad_classes_json_exit_2(tmp_path, sized, capsys):
     ds = tmp_path / "ds"
     shutil.copytree(sized.out, ds)
-    for text, msg in [('{"1": "ripe", "7": "unripe"}', "does not exist"), ('{"1": "ripe", "2": "mandarin"}',
-                                                                              "unknown class"), ("{oops", "not valid JSON")]:
+    for text, msg in [('{"1": "ripe", "7": "unripe"}', "does not exist"), ('{"1": "ripe", "2": "mandarin orange"}',
+                                                                              "may not contain"), ("{oops", "not valid JSON")]:
         (ds / "classes.json").write_text(text)
         assert main(["stats", str(ds)]) == 2
         err = capsys.readouterr().err.strip()

@@ -97,9 +97,10 @@ def model_obj_ids(dl: DatasetLayout) -> list[int]:
 def load_classes(folder, obj_ids=None) -> ClassMap:
     """The class map of ``folder`` (a dataset root or a job's models folder) from its classes.json.
 
-    Absent: the default (obj 1 ripe, obj 2 unripe; restricted to ``obj_ids`` when given). ``obj_ids``:
-    the models that exist; a map naming an obj_id outside them, or leaving one of them without a class,
-    raises FormatError naming the file, as does a file that is not JSON or names an unknown class."""
+    Absent: the default (obj 1 ripe, obj 2 unripe; restricted to ``obj_ids`` when given). The classes may
+    have any names (:func:`hwangmod.core.classes.valid_class_name`). ``obj_ids``: the models that exist; a
+    map naming an obj_id outside them, or leaving one of them without a class, raises FormatError naming
+    the file, as does a file that is not JSON or whose class name is not a name (empty, white space, ...)."""
     p = Path(folder) / CLASSES_JSON
     if not p.exists():
         return as_class_map(obj_ids) if obj_ids is not None else as_class_map([1, 2])
@@ -133,8 +134,8 @@ def classes_for(root, obj_ids, by_hwangmod: bool) -> ClassMap:
     """The class map of a dataset. hwangmod's datasets: :func:`load_classes` (classes.json, else the
     citrus default; an obj_id without a class is an error). Other tools' datasets are citrus only where
     classes.json says so: every obj_id that it does not map (all of them without the file) is a class of
-    its own, named ``obj_XXXXXX`` (:meth:`ClassMap.name`); a classes.json naming a missing model or an
-    unknown class still raises FormatError."""
+    its own, named ``obj_XXXXXX`` (:meth:`ClassMap.name`). In both, classes.json may name any classes
+    ("lemon", "leaf_marker"); one naming a missing model or holding a bad name raises FormatError."""
     if by_hwangmod:
         return load_classes(root, obj_ids)
     p = Path(root) / CLASSES_JSON

@@ -40,8 +40,9 @@ SCENE_FILES = (SCENE_CAMERA, SCENE_GT, SCENE_GT_INFO, SCENE_GT_COCO, VALID_POSES
                SCENE_LABELS)
 
 
-IMAGE_DIRS = ("rgb", "depth", "depth_noisy", "mask", "mask_visib")  # image folders of a scene
-RGB_DIR, DEPTH_DIR, DEPTH_NOISY_DIR, MASK_DIR, MASK_VISIB_DIR = IMAGE_DIRS
+IMAGE_DIRS = ("rgb", "depth", "depth_noisy", "mask", "mask_visib", "gray")  # image folders of a scene
+RGB_DIR, DEPTH_DIR, DEPTH_NOISY_DIR, MASK_DIR, MASK_VISIB_DIR, GRAY_DIR = IMAGE_DIRS
+PHOTO_DIRS = (RGB_DIR, GRAY_DIR)  # the camera images: colour (rgb/) and, for gray sensors, gray/ (BOP's ITODD)
 
 
 def is_pbr_split(split: str) -> bool:
@@ -212,11 +213,16 @@ class SceneLayout:
 
     def find_rgb(self, im_id: int) -> Path:
         """The rgb file as the toolkit looks for it: .jpg first, then .png."""
+        return self.find_photo(RGB_DIR, im_id)
+
+    def find_photo(self, kind: str, im_id: int) -> Path:
+        """The image of ``kind`` (:data:`PHOTO_DIRS`: rgb, gray) as the toolkit looks for it: .jpg first,
+        then .png (the split's extension when neither exists)."""
         for ext in ("jpg", "png"):
-            p = self.dir / RGB_DIR / image_name(im_id, ext)
+            p = self.dir / kind / image_name(im_id, ext)
             if p.exists():
                 return p
-        return self.rgb(im_id)
+        return self.dir / kind / image_name(im_id, self.rgb_ext)
 
     def depth(self, im_id: int, noisy: bool = False) -> Path:
         return self.dir / (DEPTH_NOISY_DIR if noisy else DEPTH_DIR) / image_name(im_id, "png")

@@ -1,9 +1,14 @@
-"""Fruit classes: which obj_id is "ripe" (harvestable, the paper's "red") and which "unripe" ("green").
+"""Object classes: which obj_id is "ripe" (harvestable, the paper's "red") and which "unripe" ("green"),
+or, in any other dataset, whatever its classes.json names.
 
 A dataset (or a job's models folder) may carry ``classes.json`` mapping every obj_id to its class, e.g.
-``{"1": "ripe", "2": "unripe", "3": "ripe", ...}`` for several model sizes per class. Without one the
+``{"1": "ripe", "2": "unripe", "3": "ripe", ...}`` for several model sizes per class, or any names
+(``{"1": "lemon", "2": "lemon", "3": "leaf_marker"}``; :func:`valid_class_name` says which). Without one the
 default holds: obj_id 1 = ripe, obj_id 2 = unripe. The paper's class index is the class's position in
-:data:`CLASS_ORDER` (ripe 0, unripe 1), which equals ``obj_id - 1`` for the default map.
+:data:`CLASS_ORDER` (ripe 0, unripe 1), which equals ``obj_id - 1`` for the default map; classes outside it
+have no paper index (-1) and are listed after the citrus ones by their smallest obj_id (:meth:`ClassMap.names`).
+The renderer draws only the citrus classes (a preset's ``[fruit] classes``); a models folder's other
+classes are simply not rendered.
 
 Every command reads classes through :func:`hwangmod.bop.dataset.load_classes`, which returns a
 :class:`ClassMap` (this module only knows the rules, not the file system). Leaves and branches are
@@ -57,9 +62,16 @@ class ClassMap(Mapping):
         c = self._m.get(int(obj_id))
         return CLASS_ORDER.index(c) if c in CLASS_ORDER else -1
 
+    @property
+    def is_citrus(self) -> bool:
+        """Whether every class is one of :data:`CLASS_ORDER` (ripe / unripe)."""
+        return all(c in CLASS_ORDER for c in self._m.values())
+
     def names(self) -> list[str]:
-        """The classes present, in :data:`CLASS_ORDER`."""
-        return [c for c in CLASS_ORDER if c in self._m.values()]
+        """The classes present: those of :data:`CLASS_ORDER` first, in that order, then every other class
+        in the order of its smallest obj_id."""
+        present = list(dict.fromkeys(self._m.values()))  # obj_id order
+        return [c for c in CLASS_ORDER if c in present] + [c for c in present if c not in CLASS_ORDER]
 
     def obj_ids_of(self, name: str) -> list[int]:
         """The obj_ids of class ``name``, ascending."""
@@ -77,11 +89,28 @@ class ClassMap(Mapping):
 DEFAULT_CLASSES = ClassMap(CLASS_NAMES, default=True)
 
 
+NAME_MAX_CHARS = 64
+
+
+def valid_class_name(v) -> str | None:
+    """Why ``v`` cannot name a class, or None: a class name is a string of 1 to :data:`NAME_MAX_CHARS`
+    printable characters without white space, ``:`` or ``,`` (valid_poses.txt's header writes
+    ``<obj_ids>:<name>`` tokens separated by spaces, the obj_ids by commas)."""
+    if not isinstance(v, str):
+        return f"class must be a string, got {type(v).__name__} {v!r}"
+    if not 1 <= len(v) <= NAME_MAX_CHARS:
+        return f"class {v!r} must have 1 to {NAME_MAX_CHARS} characters"
+    if not v.isprintable() or any(ch.isspace() or ch in ":," for ch in v):
+        return f"class {v!r} may not contain white space, ':' or ','"
+    return None
+
+
 def parse_classes(content) -> ClassMap:
     """A ClassMap from the loaded JSON of a classes.json; ValueError (message) when it is not
-    ``{"<obj_id>": "ripe" | "unripe", ...}`` with at least one entry."""
+    ``{"<obj_id>": "<class>", ...}`` with at least one entry, obj_ids >= 1 and class names that
+    :func:`valid_class_name` accepts (any names: "ripe", "unripe", "lemon", "leaf_marker", ...)."""
     if not isinstance(content, dict) or not content:
-        raise ValueError('expected a non-empty object {"<obj_id>": "ripe" | "unripe"}')
+        raise ValueError('expected a non-empty object {"<obj_id>": "<class>"}')
     out = {}
     for k, v in content.items():
         try:
@@ -90,8 +119,9 @@ def parse_classes(content) -> ClassMap:
             raise ValueError(f"key {k!r} is not an obj_id") from None
         if o < 1:
             raise ValueError(f"obj_id {o} must be >= 1")
-        if v not in CLASS_ORDER:
-            raise ValueError(f"obj_id {o}: unknown class {v!r} (known: {', '.join(CLASS_ORDER)})")
+        why = valid_class_name(v)
+        if why:
+            raise ValueError(f"obj_id {o}: {why}")
         out[o] = v
     return ClassMap(out)
 
@@ -111,7 +141,8 @@ def class_name(obj_id: int, classes: ClassMap | None = None) -> str:
 
 
 def class_index(obj_id: int, classes: ClassMap | None = None) -> int:
-    """The paper's 0-based class index (ripe 0, unripe 1) under ``classes`` (default map when None)."""
+    """The paper's 0-based class index (ripe 0, unripe 1) under ``classes`` (default map when None); -1 for
+    a class outside :data:`CLASS_ORDER`."""
     return (DEFAULT_CLASSES if classes is None else classes).index(obj_id)
 
 

@@ -18,6 +18,10 @@ Low visibility (``visib_fract < 0.1``, :data:`hwangmod.bop.coco.IGNORE_VISIB_FRA
 MMDetection makes them ignore regions, COCOeval never counts them; ``flag`` writes ``iscrowd = 0`` and
 ``"ignore": 1`` (the BOP toolkit's scene_gt_coco rule; MMDetection skips them, but Detectron2's
 ``load_coco_json`` asserts ``ignore == 0`` and refuses the file); ``drop`` leaves them out.
+A dataset without masks (another tool's, such as BOP's LM-O test images: no ``mask_visib/``) is exported
+with boxes only: each annotation's ``bbox`` and ``area`` come from scene_gt_info (``bbox_visib``,
+``px_count_visib``) and it has no ``segmentation`` key (Detectron2 and MMDetection train boxes from such
+a file); one warning says how many scenes had no masks. ``amodal`` needs the masks.
 ``amodal`` adds ``segmentation_amodal`` (RLE of the in-image amodal mask) and ``bbox_amodal`` (from
 ``bbox_obj``, may extend past the image); ``pose`` adds ``cam_R_m2c`` (row-major), ``cam_t_m2c`` (mm) per
 annotation and ``cam_K``, ``depth_scale`` per image. Loaders ignore keys they do not know.
@@ -66,15 +70,13 @@ def _annotation(rec, inst, src, vm: VisibleMasks, ann_id: int, image_id: int, se
     if low and ignore == "drop":
         return None
     x1, y1, x2, y2 = common.visible_box(inst.info)
-    if seg == "rle":
-        segm = vm.rle(rec.im_id, inst)
-    else:
-        segm = edge_polygons(*vm.crop(rec.im_id, inst))
     a = {"id": ann_id, "image_id": image_id, "category_id": src.class_index(inst.obj_id) + 1,
-         "segmentation": segm, "area": int(inst.info["px_count_visib"]),
+         "area": int(inst.info["px_count_visib"]),
          "bbox": [float(x1), float(y1), float(x2 - x1), float(y2 - y1)],
          "iscrowd": int(low and ignore == "crowd"),
          "obj_id": inst.obj_id, "gt_id": inst.gt_id, "visib_fract": inst.visib_fract}
+    if vm is not None:  # a scene without masks: boxes only
+        a["segmentation"] = vm.rle(rec.im_id, inst) if seg == "rle" else edge_polygons(*vm.crop(rec.im_id, inst))
     if ignore == "flag":
         a["ignore"] = int(low)
     if amodal:
@@ -94,7 +96,10 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
         raise HwangmodError(f"--seg must be one of {', '.join(SEG_KINDS)}, got {seg!r}")
     if ignore not in IGNORE_MODES:
         raise HwangmodError(f"--ignore must be one of {', '.join(IGNORE_MODES)}, got {ignore!r}")
-    src = common.Source(dataset, splits, need_masks=True)
+    src = common.Source(dataset, splits, need_masks=False)
+    bare = [(s, sid) for s, sid in src.scenes if not src.has_masks(s, sid)]
+    if bare and amodal:
+        raise HwangmodError("--amodal needs the dataset's masks (no mask/ folder)", src.dl.scene(*bare[0]).dir)
     out = common.prepare_out(out, (ANNOTATIONS, *src.splits), force, src.dl.root)
     (out / ANNOTATIONS).mkdir(exist_ok=True)
     counts = {}
@@ -107,7 +112,7 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
             if s != split:
                 continue
             recs = src.images(split, sid)
-            vm = VisibleMasks(recs[0].scene) if recs else None
+            vm = VisibleMasks(recs[0].scene) if recs and (s, sid) not in bare else None
             for rec in recs:
                 rgb = rec.rgb
                 name = f"{rec.key}{rgb.suffix}"
@@ -128,5 +133,10 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
         write_text_atomic(out / ANNOTATIONS / instances_file(split), json.dumps(doc, separators=(",", ":")))
         counts[split] = {"images": len(doc["images"]), "annotations": len(doc["annotations"])}
     bar.close()
+    if bare:
+        import warnings
+
+        warnings.warn(f"{len(bare)} of {len(src.scenes)} scenes have no masks: their annotations carry boxes from "
+                      f"scene_gt_info (bbox_visib, px_count_visib) and no segmentation", stacklevel=2)
     src.warn()
     return counts

@@ -112,16 +112,13 @@ def export_class_names(classes: ClassMap) -> list[str]:
 
     A citrus map (every class ripe or unripe: hwangmod's datasets, or a classes.json that says so) gives
     :data:`~hwangmod.core.classes.CLASS_ORDER` whole (ripe 0, unripe 1, the paper's index, both listed even
-    when one is absent). Otherwise the citrus classes present come first, in that order, then every other
-    class by its smallest obj_id; an obj_id without a class is a class of its own named ``obj_XXXXXX``
+    when one is absent). Otherwise the dataset's own names (:meth:`ClassMap.names`: the citrus classes
+    present first, in that order, then every other class, e.g. classes.json's "lemon" and "leaf_marker", by
+    its smallest obj_id); an obj_id without a class is a class of its own named ``obj_XXXXXX``
     (:func:`hwangmod.bop.dataset.classes_for`), so a dataset without classes.json whose models are
     numbered 1..N gets class index obj_id - 1 and COCO category id = obj_id, as the BOP toolkit's
     scene_gt_coco."""
-    names = list(dict.fromkeys(classes[o] for o in sorted(classes)))
-    others = [n for n in names if n not in CLASS_ORDER]
-    if not others:
-        return list(CLASS_ORDER)
-    return [c for c in CLASS_ORDER if c in names] + others
+    return list(CLASS_ORDER) if classes.is_citrus else classes.names()
 
 
 class Source:
@@ -139,10 +136,15 @@ class Source:
         self.skipped: dict[Path, str] = {}  # rgb files that do not decode -> why
         if need_masks:
             for s, sid in self.scenes:
-                sl = self.dl.scene(s, sid)
-                for kind in (layout.MASK_DIR, layout.MASK_VISIB_DIR):
-                    if not sl.image_dir(kind).is_dir():
-                        raise HwangmodError(f"no {kind}/ folder: this export needs the dataset's masks", sl.dir)
+                if not self.has_masks(s, sid):
+                    sl = self.dl.scene(s, sid)
+                    kind = next(k for k in (layout.MASK_DIR, layout.MASK_VISIB_DIR) if not sl.image_dir(k).is_dir())
+                    raise HwangmodError(f"no {kind}/ folder: this export needs the dataset's masks", sl.dir)
+
+    def has_masks(self, split: str, scene_id: int) -> bool:
+        """Whether the scene has its mask/ and mask_visib/ folders (another tool's dataset may have neither)."""
+        sl = self.dl.scene(split, scene_id)
+        return all(sl.image_dir(k).is_dir() for k in (layout.MASK_DIR, layout.MASK_VISIB_DIR))
 
     def load(self, split: str, scene_id: int) -> SceneData:
         sc = load_scene(self.dl.scene(split, scene_id), rotations="nearest")

@@ -46,9 +46,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from hwangmod.core.geometry import project_cam, transform
 from hwangmod.validate.context import ImageContext, Instance, ModelData
-from hwangmod.validate.spans import raster_box
+from hwangmod.validate.spans import project, raster_box, to_camera
 
 NEAR_MM = 1e-6  # camera-frame z a vertex must exceed (the rasteriser's ``near``)
 MARGIN_PX = 2  # raster box margin beyond the projected vertices: room for the 1 px dilation
@@ -84,8 +83,8 @@ class ModelRaster:
 def model_raster(ic: ImageContext, inst: Instance, md: ModelData) -> ModelRaster:
     """Rasterise the instance's model (mm, model frame) at its GT pose over its projected box."""
     W, H = ic.size
-    vc = transform(inst.gt["cam_R_m2c"], inst.gt["cam_t_m2c"], md.vertices)
-    uv, z = project_cam(ic.K, vc)
+    R, t = np.asarray(inst.gt["cam_R_m2c"], float), np.asarray(inst.gt["cam_t_m2c"], float).ravel()
+    uv, z = project(ic.K, to_camera(R, t, md.vertices))  # the validator's own camera, not the writer's
     front = z > NEAR_MM
     empty = ModelRaster(None, np.zeros((0, 0), bool), np.zeros((0, 0)), None, None)
     if not front.any():
@@ -98,7 +97,6 @@ def model_raster(ic: ImageContext, inst: Instance, md: ModelData) -> ModelRaster
     faces = md.faces
     if md.orientation:
         # a closed mesh: draw the camera-facing faces only (the camera sits at -R^T t in the model frame)
-        R, t = np.asarray(inst.gt["cam_R_m2c"], float), np.asarray(inst.gt["cam_t_m2c"], float).ravel()
         faces = faces[md.orientation * (md.face_offsets + md.face_normals @ (R.T @ t)) < 0]
     depth = raster_box(uv - (x0, y0), z, faces, x1 - x0 + 1, y1 - y0 + 1, NEAR_MM)
     ix0, iy0, ix1, iy1 = max(x0, 0), max(y0, 0), min(x1, W - 1), min(y1, H - 1)

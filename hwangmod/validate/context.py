@@ -58,6 +58,7 @@ class SceneContext:
     sink: Sink
     im_ids: list[int] = field(default_factory=list)  # images whose three JSON files agree
     absent: frozenset = frozenset()  # optional image folders (depth, mask, mask_visib) this scene lacks
+    photos: tuple = ("rgb",)  # its camera-image folders: rgb/ and / or gray/ (set by files.check_files)
 
     @property
     def has_depth(self) -> bool:

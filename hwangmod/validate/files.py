@@ -1,4 +1,4 @@
-"""Scene file checks: every file scene_gt implies exists (rgb, depth, mask and mask_visib per instance),
+"""Scene file checks: every file scene_gt implies exists (rgb or gray, depth, mask and mask_visib per instance),
 no stray files lie beside them, and the image files are complete.
 
 Integrity of an image file, independent of any decoder's leniency (OpenCV decodes a truncated JPEG
@@ -29,8 +29,12 @@ from hwangmod.bop import layout
 from hwangmod.validate.context import SceneContext
 
 RGB, DEPTH, MASK, MASK_VISIB = layout.RGB_DIR, layout.DEPTH_DIR, layout.MASK_DIR, layout.MASK_VISIB_DIR
-CHECKED = (RGB, DEPTH, MASK, MASK_VISIB)
-PATTERN = {RGB: layout.IMAGE_RE, DEPTH: layout.IMAGE_RE, MASK: layout.MASK_RE, MASK_VISIB: layout.MASK_RE}
+GRAY = layout.GRAY_DIR
+CHECKED = (RGB, GRAY, DEPTH, MASK, MASK_VISIB)
+PATTERN = {RGB: layout.IMAGE_RE, GRAY: layout.IMAGE_RE, DEPTH: layout.IMAGE_RE, MASK: layout.MASK_RE,
+           MASK_VISIB: layout.MASK_RE}
+# the sample format each camera-image folder must hold: (bits per sample, channels) allowed, as words
+PHOTO_FORMATS = {RGB: ({(8, 3)}, "8-bit with 3 channels"), GRAY: ({(8, 1), (16, 1)}, "8- or 16-bit with 1 channel")}
 SCENE_ENTRIES = frozenset(layout.SCENE_FILES + layout.IMAGE_DIRS)
 
 PNG_SIG = b"\x89PNG\r\n\x1a\n"
@@ -160,27 +164,30 @@ def sample_format(head: bytes) -> tuple[int, int] | None:
 
 
 def check_rgb_tail(sc: SceneContext, im_id: int) -> None:
-    """The rgb file of one image ends as a complete PNG / JPEG (depth and masks are decoded by the pixel
-    checks, and OpenCV rejects every truncated PNG) and holds 8-bit, 3-channel samples (its header:
-    PNG IHDR, JPEG SOF; the depth and mask formats are checked when they are decoded)."""
-    p = sc.sl.find_rgb(im_id)
-    problem = tail_problem(p)
-    if problem:
-        sc.sink.file_error(p, problem)
-    try:
-        with open(p, "rb") as fh:
-            fmt = sample_format(fh.read(HEAD_BYTES))
-    except OSError:
-        return  # reported by the tail check
-    if fmt is not None and fmt != (8, 3):
-        sc.sink.error(p, f"{RGB} image must be 8-bit with 3 channels, got {fmt[0]}-bit with {fmt[1]} channel(s)")
+    """The camera images of one image (rgb/, and gray/ where the scene has it) end as complete PNG / JPEG
+    files (depth and masks are decoded by the pixel checks, and OpenCV rejects every truncated PNG) and
+    hold their folder's format (:data:`PHOTO_FORMATS`: rgb 8-bit with 3 channels, gray 1 channel; from
+    the header: PNG IHDR, JPEG SOF; the depth and mask formats are checked when they are decoded)."""
+    for kind in sc.photos:
+        p = sc.sl.find_photo(kind, im_id)
+        problem = tail_problem(p)
+        if problem:
+            sc.sink.file_error(p, problem)
+        try:
+            with open(p, "rb") as fh:
+                fmt = sample_format(fh.read(HEAD_BYTES))
+        except OSError:
+            continue  # reported by the tail check
+        allowed, words = PHOTO_FORMATS[kind]
+        if fmt is not None and fmt not in allowed:
+            sc.sink.error(p, f"{kind} image must be {words}, got {fmt[0]}-bit with {fmt[1]} channel(s)")
 
 
 def check_decode(sc: SceneContext, im_id: int) -> None:
     """Full integrity check of every image file of one image: rgb, depth, mask and mask_visib per gt
     (of the folders the scene has)."""
     sl = sc.sl
-    paths = [sl.find_rgb(im_id)] + ([sl.depth(im_id)] if sc.has_depth else [])
+    paths = [sl.find_photo(k, im_id) for k in sc.photos] + ([sl.depth(im_id)] if sc.has_depth else [])
     if sc.has_masks:
         for gt_id in range(len(sc.gt[im_id])):
             paths += [sl.mask(im_id, gt_id), sl.mask_visib(im_id, gt_id)]
@@ -211,13 +218,16 @@ def check_files(sc: SceneContext) -> set[int]:
         sc.absent = frozenset(k for k in (DEPTH, MASK, MASK_VISIB) if listing[k] is None)
     if listing[DEPTH] is None and DEPTH not in sc.absent:
         sink.error(sl.image_dir(DEPTH), f"{DEPTH}/ folder is missing")
+    # camera images: rgb/ (required unless the scene has gray/ instead, BOP's gray sensors) and gray/
+    sc.photos = tuple(k for k in layout.PHOTO_DIRS if listing[k] is not None) or (RGB,)
     expected = {kind: set() for kind in CHECKED}
     for im_id in sc.im_ids:
         names = [layout.image_name(im_id, "jpg"), layout.image_name(im_id, "png")]
-        if listing[RGB] is None or not any(n in listing[RGB] for n in names):
-            sink.error(sl.rgb(im_id), f"{RGB} image is missing")
-            complete.discard(im_id)
-        expected[RGB].update(names)
+        for kind in sc.photos:
+            if listing[kind] is None or not any(n in listing[kind] for n in names):
+                sink.error(sl.find_photo(kind, im_id), f"{kind} image is missing")
+                complete.discard(im_id)
+            expected[kind].update(names)
         dn = sl.depth(im_id).name
         expected[DEPTH].add(dn)
         if listing[DEPTH] is not None and dn not in listing[DEPTH]:

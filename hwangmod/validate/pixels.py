@@ -14,10 +14,10 @@ from hwangmod.bop import images, layout
 from hwangmod.bop.gt_info import NO_BBOX
 from hwangmod.core import boxes
 from hwangmod.core.errors import FormatError
-from hwangmod.core.geometry import project_cam, transform
 from hwangmod.validate import amodal
 from hwangmod.validate.context import ImageContext, Instance, SceneContext
 from hwangmod.validate.report import Sink
+from hwangmod.validate.spans import project, to_camera
 
 PROJ_MIN_INSIDE = 0.98  # share of projected model points that must fall in the (1 px dilated) mask
 PROJ_MIN_PIXELS = 30  # smaller masks are not judged by projection (a few pixels cannot say much)
@@ -118,11 +118,11 @@ def check_gt_info(ic: ImageContext, inst: Instance, border: tuple[int, int, int]
 def check_projection(ic: ImageContext, inst: Instance) -> None:
     """Model points projected at the GT pose fall inside the amodal mask (1 px dilated)."""
     md, M, g = ic.scene.run.models[inst.gt["obj_id"]], inst.mask, inst.gt
-    p = transform(g["cam_R_m2c"], g["cam_t_m2c"], md.points)
+    p = to_camera(g["cam_R_m2c"], g["cam_t_m2c"], md.points)  # the validator's own camera (validate/spans.py)
     front = p[:, 2] > FRONT_MM
     if not front.any():
         return
-    uv, _ = project_cam(ic.K, p[front])
+    uv, _ = project(ic.K, p[front])
     u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
     H, W = M.shape
     # one pixel clear of the border: there the true silhouette continues outside the image
@@ -141,15 +141,16 @@ def _image_context(sc: SceneContext, im_id: int) -> ImageContext | None:
     """Size from camera.json (or the rgb image) and the depth PNG; None after reporting what is wrong."""
     cam, sink, sl = sc.cams[im_id], sc.sink, sc.sl
     size = (sc.run.camera["width"], sc.run.camera["height"]) if sc.run.camera else None
-    rgb_path = sl.find_rgb(im_id)
-    try:
-        w, h = images.header_size(rgb_path)
-        if size is not None and (w, h) != size:
-            sink.error(rgb_path, f"size {w}x{h} differs from {layout.CAMERA_JSON} {size[0]}x{size[1]}")
-        size = size or (w, h)
-    except FormatError as exc:
-        sink.file_error(exc.path or rgb_path, exc.message)
-        return None
+    for kind in sc.photos:  # rgb/ and / or gray/
+        path = sl.find_photo(kind, im_id)
+        try:
+            w, h = images.header_size(path)
+            if size is not None and (w, h) != size:
+                sink.error(path, f"size {w}x{h} differs from {layout.CAMERA_JSON} {size[0]}x{size[1]}")
+            size = size or (w, h)
+        except FormatError as exc:
+            sink.file_error(exc.path or path, exc.message)
+            return None
     dpath = sl.depth(im_id)
     if not sc.has_depth:
         return ImageContext(sc, im_id, cam["cam_K"], size, None, None, dpath)

@@ -1,4 +1,10 @@
-"""The validator's own scanline rasteriser: silhouette and planar depth of one mesh over a pixel box.
+"""The validator's own projection and scanline rasteriser: silhouette and planar depth of one mesh over a
+pixel box.
+
+:func:`to_camera` and :func:`project` are the validator's pinhole camera, written here and not taken from
+:mod:`hwangmod.core.geometry` (whose ``project_cam`` the writer's rasteriser uses), so a wrong projection in
+the writer moves the written masks but not the validator's re-raster (tests/test_validate.py patches the
+writer's projection and expects findings).
 
 An independent oracle for the writer's amodal masks (which come from :mod:`hwangmod.core.raster`): the same
 pixel-centre convention (pixel (i, j) samples the image point (u, v) = (i, j), OpenCV; a pixel belongs
@@ -14,6 +20,26 @@ Units: vertices in the camera frame (OpenCV, any length unit, z > 0 in front), d
 from __future__ import annotations
 
 import numpy as np
+
+
+def to_camera(R, t, pts) -> np.ndarray:
+    """Model-frame points (N, 3) mm to the camera frame: ``pts @ R.T + t`` (float64; OpenCV camera)."""
+    return np.asarray(pts, float) @ np.asarray(R, float).T + np.asarray(t, float).reshape(1, 3)
+
+
+def project(K, pc) -> tuple[np.ndarray, np.ndarray]:
+    """Camera-frame points (N, 3) -> (uv (N, 2) px, z (N,)): ``u = (fx x + s y) / z + cx``,
+    ``v = fy y / z + cy`` with K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]; pixel (i, j) is centred at
+    (u, v) = (i, j) (OpenCV). Points with z <= 0 give inf / nan (callers keep z > near only)."""
+    K = np.asarray(K, float)
+    pc = np.asarray(pc, float)
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        iz = 1.0 / z
+        uv = np.empty((len(pc), 2))
+        uv[:, 0] = (K[0, 0] * pc[:, 0] + K[0, 1] * pc[:, 1]) * iz + K[0, 2]
+        uv[:, 1] = K[1, 1] * pc[:, 1] * iz + K[1, 2]
+    return uv, z
 
 
 def orientation(vertices, faces) -> int:
@@ -41,8 +67,8 @@ def _max3(a, b, c):
 
 def raster_box(uv, z, faces, width: int, height: int, near: float = 1e-6, cull: int = 0) -> np.ndarray:
     """Planar depth (height, width) float64 of the nearest surface, 0 where the mesh covers no pixel
-    centre. ``uv`` (N, 2): the vertices projected into this box's pixels (:func:`hwangmod.core.geometry.project_cam`
-    with the principal point shifted by the box origin); ``z`` (N,): their camera-frame depth; ``faces``
+    centre. ``uv`` (N, 2): the vertices projected into this box's pixels (:func:`project` with the principal
+    point shifted by the box origin); ``z`` (N,): their camera-frame depth; ``faces``
     (M, 3) vertex indices.
 
     ``cull`` = :func:`orientation` of the mesh: when non-zero only camera-facing triangles are drawn
