@@ -3,7 +3,7 @@
 Importing the package is cheap: heavy parts (bpy, torch, dask) load only when used. Only
 ``hwangmod/render/`` imports bpy, only ``hwangmod/pose/`` torch, only the farm executor dask.
 The ``hwangmod`` command is ``hwangmod/cli.py``, which only assembles the per-package ``cli.py``
-modules (mesh, farm, validate, evaluate, track, pose, annotate, export) and ``stats.py``; each of those
+modules (mesh, farm, validate, stats, evaluate, track, pose, annotate, export); each of those
 registers its commands with ``add_parser(sub)`` and imports its library inside the run functions.
 This module imports nothing but :mod:`hwangmod.farm.runner`, lazily, in :func:`render_job`.
 """

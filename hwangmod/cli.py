@@ -1,7 +1,7 @@
 """The ``hwangmod`` command: assembles each package's ``cli.add_parser`` and dispatches ``args.func``.
 
-Each command lives beside its library (``hwangmod/<package>/cli.py``, or ``stats.py`` for the top-level
-module) with ``add_parser(sub)`` and thin run functions (parse, call the library, print, exit code).
+Each command lives beside its library (``hwangmod/<package>/cli.py``; ``from hwangmod import stats`` re-exports
+``stats/cli.py``'s) with ``add_parser(sub)`` and thin run functions (parse, call the library, print, exit code).
 This module only builds the top parser in the documented command order and runs the chosen command.
 
 Exit codes: 0 ok, 1 a check found problems, 2 the command could not run (bad input, missing extra).
