@@ -203,10 +203,6 @@ def test_calibrate_warns_on_a_poor_fit_in_one_line(tmp_path, capsys, monkeypatch
 
 # ---------------------------------------------------------------- item 5: help and output
 
-# commands whose modules others are changing (hwangmod/farm/, hwangmod/validate/): their missing help is theirs
-HELP_PENDING = {("validate", "dataset"), ("validate", "--json")}
-
-
 def _arguments(parser, path=()):
     """(command path, option or positional name, help) of every argument of every (sub)command."""
     for a in parser._actions:
@@ -221,7 +217,7 @@ def test_every_option_of_every_command_has_help():
     args = list(_arguments(build_parser()))
     assert len(args) > 150
     missing = {(c, o) for c, o, h in args if not h or h == argparse.SUPPRESS or not h.strip()}
-    assert missing <= HELP_PENDING, sorted(missing - HELP_PENDING)
+    assert not missing, sorted(missing)
     for cmd, opt in (("train", "--epochs"), ("train", "--batch"), ("train", "--lr"), ("train", "--split"),
                      ("stats", "--split"), ("stats", "--plots"), ("mesh prepare", "--out")):
         assert dict(((c, o), h) for c, o, h in args)[(cmd, opt)]

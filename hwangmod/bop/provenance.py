@@ -8,6 +8,10 @@ hwangmod's writer leaves its own bookkeeping beside the BOP files: every scene f
 * :func:`dataset_by_hwangmod` — a split holds valid_poses_summary.json, or the first scene folder of a
   split is hwangmod's.
 
+A rendered scene's ``scene_spec.json`` also records what its bytes depend on (``made_with``, written by
+the farm's bookkeeping): :func:`scene_made_with` reads it, :func:`versions_differ` compares the library
+versions of several scenes (``validate`` warns when a dataset's scenes differ; ``merge`` does the same).
+
 Where the stamp is present, hwangmod's exact guarantees are checked (visible masks from the instance pass,
 so no pixel is visible for two fruit; a static world per scene folder; rotations to 1e-4; fruit classes
 by default). Elsewhere the BOP format's and its toolkit's rules apply (docs/validate.md lists both).
@@ -15,11 +19,13 @@ by default). Elsewhere the BOP format's and its toolkit's rules apply (docs/vali
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from hwangmod.bop.layout import DatasetLayout, SceneLayout
 
 HWANGMOD, OTHER = "hwangmod", "other"
+MADE_WITH = "made_with"  # scene_spec.json's record of what the scene's bytes depend on (farm/bookkeeping.py)
 
 
 def scene_by_hwangmod(sl: SceneLayout) -> bool:
@@ -43,3 +49,24 @@ def dataset_by_hwangmod(root) -> bool:
 def generator(root) -> str:
     """:data:`HWANGMOD` or :data:`OTHER` for the dataset at ``root``."""
     return HWANGMOD if dataset_by_hwangmod(root) else OTHER
+
+
+def scene_made_with(sl: SceneLayout) -> dict | None:
+    """The ``made_with`` record of a scene folder's scene_spec.json; None where the file is absent,
+    unreadable or has none (labelled real images, another tool's scenes)."""
+    try:
+        rec = json.loads(sl.scene_spec.read_text()).get(MADE_WITH)
+    except (OSError, ValueError, AttributeError):
+        return None
+    return rec if isinstance(rec, dict) else None
+
+
+def versions_differ(records) -> dict[str, list[str]]:
+    """{package: sorted versions} for the packages whose version differs among ``made_with`` records (None
+    entries and records without ``versions`` are skipped). The same rule as
+    :func:`hwangmod.farm.bookkeeping.versions_differ`, here so that validate need not import the farm."""
+    seen: dict[str, set] = {}
+    for r in records:
+        for name, v in ((r or {}).get("versions") or {}).items():
+            seen.setdefault(name, set()).add(str(v))
+    return {name: sorted(vs) for name, vs in seen.items() if len(vs) > 1}

@@ -123,3 +123,4 @@ class SceneResult:
     visib: dict  # {im_id: [(obj_id, visib_fract)]} for split-level checks
     ok: bool
     tallies: dict = field(default_factory=dict)  # Sink.tally counters, summed per split by the runner
+    made_with: dict | None = None  # the scene's made_with record (hwangmod's rendered scenes), for the versions check

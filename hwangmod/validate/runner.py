@@ -18,7 +18,7 @@ from pathlib import Path
 
 from hwangmod.bop import jsonio, layout
 from hwangmod.bop.dataset import load_min_visib_fract, load_scene
-from hwangmod.bop.provenance import dataset_by_hwangmod
+from hwangmod.bop.provenance import dataset_by_hwangmod, scene_made_with, versions_differ
 from hwangmod.core.errors import FormatError, HwangmodError
 from hwangmod.validate import coco, files, notes, pixels, scene_json, split
 from hwangmod.validate.context import RunContext, SceneContext, SceneResult
@@ -87,7 +87,8 @@ def _check_scene(sl: layout.SceneLayout, ctx: RunContext, decode: int) -> tuple[
     split.check_valid_poses(sc)
     visib = {} if sc.info is None else {i: [(g["obj_id"], gi["visib_fract"]) for g, gi in zip(sc.gt[i], sc.info[i])]
                                         for i in sc.im_ids}
-    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, sc.info is not None, sink.tallies)
+    res = SceneResult(sink.items, len(sc.gt), len(check_ids), n_inst, visib, sc.info is not None, sink.tallies,
+                      scene_made_with(sl) if ctx.exact else None)
     return res, scene_json.camera_matrices(sc), len(decode_ids)
 
 
@@ -165,6 +166,20 @@ def _classes(root, infos, sink: Sink, exact: bool):
         return as_class_map(sorted(infos))
 
 
+def _versions_warning(made: list, sink: Sink) -> None:
+    """One warning when the scenes were made with different library versions (their made_with records):
+    the packages with every version seen, and the first scene that differs from the first one."""
+    differ = versions_differ(m for _, m in made)
+    if not differ:
+        return
+    first = (made[0][1].get("versions") or {})
+    odd = [d for d, m in made if any((m.get("versions") or {}).get(k) != first.get(k) for k in differ)]
+    pkgs = "; ".join(f"{k} {', '.join(v)}" for k, v in sorted(differ.items()))
+    sink.warning(odd[0], f"the scenes were made with different library versions ({pkgs}): {len(odd)} of "
+                         f"{len(made)} scenes differ from {sink.rel(made[0][0])} (their bytes may differ from a "
+                         "re-render; render --force re-renders them)")
+
+
 def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = None, depth_tol: float = 2.0,
                      progress: bool = False, deep: bool = False, decode_sample: int = DECODE_SAMPLE) -> Report:
     """Check a BOP dataset (``splits`` default: all; ``sample`` images per scene; ``depth_tol`` in mm;
@@ -190,6 +205,7 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
     split.check_root_files(root, sink)
     report = Report(str(root), list(splits))
     classes = _classes(root, infos, sink, exact)
+    made = []  # (scene folder, made_with) of every scene checked
     for split_name in splits:
         ctx = RunContext(root, camera, classes, models, sample, depth_tol, load_min_visib_fract(dl, split_name),
                          exact)
@@ -210,11 +226,14 @@ def validate_dataset(root, splits=None, workers: int = 1, sample: int | None = N
             elif "absent_gt_info" in res.tallies:
                 no_info.add(sid)
             merge_tallies(tallies, res.tallies)
+            if res.made_with is not None:
+                made.append((dl.scene(split_name, sid).dir, res.made_with))
         sink.items.extend(_merge_camera_warning(found, split_name, camera, cams, sink, exact))
         notes.split_notes(root, split_name, tallies, visib, exact, sink)
         split.check_split_level(root, split_name, visib, ctx, sink)
         if split_name.startswith("test"):
             split.check_targets(root, split_name, visib, sink, skip=no_info)
+    _versions_warning(made, sink)
     report.findings = sorted(set(sink.items))
     report.seconds = time.perf_counter() - t0
     return report
