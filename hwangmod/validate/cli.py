@@ -16,7 +16,7 @@ from hwangmod.validate.report import DECODE_SAMPLE
 def add_parser(sub) -> None:
     """Register the ``validate`` subcommand on an argparse subparsers object."""
     p = sub.add_parser("validate", help="check a BOP dataset against every rule (exit 1 on findings)")
-    p.add_argument("dataset", help="BOP dataset folder (the one holding camera.json, models/ and the splits)")
+    p.add_argument("dataset", help="BOP dataset folder (its root: models/ and the split folders)")
     p.add_argument("--split", action="append", help="split(s) to check (default: all)")
     p.add_argument("--json", action="store_true",
                    help="print the report as JSON (findings with file, severity, message; counts) instead of lines")
