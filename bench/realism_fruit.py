@@ -77,9 +77,9 @@ def _spec(W, H, K, fruits, eye, target):
 
 def shots(assets, before: bool):
     """[(spec, (y0, x0))] of the three shots composed into one 320x240 picture."""
-    from hwangmod.scene.fruit import _mean_value
+    from hwangmod.scene.fruit import mean_value
 
-    mv = {o: _mean_value(s.mesh.colors) for o, s in assets.models.items()}
+    mv = {o: mean_value(s.mesh.colors) for o, s in assets.models.items()}
     fruits, x = [], -150.0
     for obj, r, bl in STRIP:
         o = BEFORE_OBJ[obj] if before else obj

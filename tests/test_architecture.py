@@ -1,6 +1,7 @@
 """The layout rules of docs/architecture.md, checked on the source tree (ast, no imports executed).
 
-* no import cycle between hwangmod's units (a unit is a package or a top-level module);
+* no import cycle between hwangmod's units (a unit is a package or a top-level module), nor between its
+  files (modules; ``from pkg import mod`` is an import of the file ``mod``);
 * the BOP file names are spelled only under hwangmod/bop/;
 * bpy only in render/, torch only in pose/, dask only in farm/executors.py;
 * no module over 500 lines.
@@ -75,6 +76,56 @@ def test_no_import_cycle_between_units():
     g = import_graph()
     cycles = sorted(f"{a} -> {b} ({g[a][b][0]}) -> ... -> {a}" for a in g for b in g[a] if a in _reachable(g, b))
     assert not cycles, "import cycles:\n" + "\n".join(cycles)
+
+
+def _module_name(p: Path) -> str:
+    return ".".join(p.relative_to(PKG.parent).with_suffix("").parts).removesuffix(".__init__")
+
+
+def _file_imports(tree, known: set[str]):
+    """The hwangmod modules (files) an AST imports: ``from a.b import c`` is a.b.c where that is a module,
+    else a.b; ``import a.b`` is a.b. Importing a submodule is not counted as importing its package."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for a in node.names:
+                sub = f"{node.module}.{a.name}"
+                yield sub if sub in known else node.module
+        elif isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+
+
+def module_graph(modules=None) -> dict[str, dict[str, None]]:
+    """{module: {imported hwangmod module}} over every import statement (lazy ones included) of
+    ``modules`` = [(module name, ast)], by default every file of the package."""
+    mods = modules if modules is not None else [(_module_name(p), tree) for p, tree in _modules()]
+    known = {m for m, _ in mods}
+    g: dict = defaultdict(dict)
+    for src, tree in mods:
+        for dst in _file_imports(tree, known):
+            if dst in known and dst != src:
+                g[src][dst] = None
+    return g
+
+
+def _file_cycles(g) -> list[str]:
+    return sorted(f"{a} -> {b} -> ... -> {a}" for a in g for b in g[a] if a in _reachable(g, b))
+
+
+def test_module_graph_finds_a_file_cycle():
+    """Two files of one package that import each other (one lazily, one by ``from pkg import mod``)."""
+    a = ast.parse("from hwangmod.scene import b\n")
+    b = ast.parse("def f():\n    from hwangmod.scene.a import x\n")
+    c = ast.parse("import hwangmod.scene.a\n")
+    g = module_graph([("hwangmod.scene.a", a), ("hwangmod.scene.b", b), ("hwangmod.scene.c", c),
+                      ("hwangmod.scene", ast.parse(""))])
+    assert _file_cycles(g) == ["hwangmod.scene.a -> hwangmod.scene.b -> ... -> hwangmod.scene.a",
+                               "hwangmod.scene.b -> hwangmod.scene.a -> ... -> hwangmod.scene.b"]
+    assert "hwangmod.scene.a" in g["hwangmod.scene.c"]
+
+
+def test_no_import_cycle_between_files():
+    cycles = _file_cycles(module_graph())
+    assert not cycles, "import cycles between modules:\n" + "\n".join(cycles)
 
 
 def test_bop_file_names_live_in_bop():

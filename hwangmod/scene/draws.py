@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 STREAMS = {"tree": 1, "fruit_variety": 2, "sky": 3, "camera_effects": 4}
+SEED_MAX = 2**31 - 1  # seeds drawn for Cycles (an int32) and for generators: integers in [0, SEED_MAX)
 
 
 def scene_rng(job_seed: int, scene_index: int) -> np.random.Generator:

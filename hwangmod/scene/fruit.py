@@ -34,10 +34,12 @@ from __future__ import annotations
 import numpy as np
 
 from hwangmod.bop.dataset import load_classes
+from hwangmod.core import exact
 from hwangmod.core.classes import CLASS_ORDER, DEFAULT_CLASSES
 from hwangmod.core.config import Field as F
 from hwangmod.core.config import non_negative, positive, unit_interval
 from hwangmod.core.errors import SpecError
+from hwangmod.core.geometry import rot_about
 from hwangmod.scene.draws import count_check, stream_rng, uniform
 
 BUMP_STRENGTH = (0.05, 0.3)  # peel bump strength range
@@ -94,11 +96,19 @@ def _class_map(assets):
     return DEFAULT_CLASSES.restrict(assets.models)
 
 
-def _mean_value(colors) -> float | None:
+def mean_value(colors) -> float | None:
     """Mean HSV value (max of R, G, B, 0..1) of a model's vertex colours; None without colours."""
     if colors is None or len(colors) == 0:
         return None
     return round(float(np.asarray(colors, float).max(axis=1).mean() / 255.0), 6)
+
+
+def stem_up(rng, tilt_deg: float) -> np.ndarray:
+    """A hanging fruit's rotation (model -> world): stem (+Z of the model) up, tilted by up to ``tilt_deg``
+    degrees towards a random horizontal axis, random yaw. Three draws from ``rng``: yaw, axis, tilt."""
+    yaw = rot_about([0, 0, 1], rng.uniform(0, 2 * np.pi))
+    axis = np.array([exact.cos(a := rng.uniform(0, 2 * np.pi)), exact.sin(a), 0.0])
+    return exact.mm(rot_about(axis, exact.radians(rng.uniform(0, tilt_deg))), yaw)
 
 
 class FruitKinds:
@@ -118,7 +128,7 @@ class FruitKinds:
         w = np.resize(np.asarray(fr["class_weights"], float), len(self.names))
         self.weights = w / w.sum() if w.sum() > 0 else np.full(len(self.names), 1 / len(self.names))
         self.var = stream_rng(job_seed, scene_index, "fruit_variety")
-        self.model_value = {o: _mean_value(getattr(s.mesh, "colors", None)) for o, s in assets.models.items()}
+        self.model_value = {o: mean_value(getattr(s.mesh, "colors", None)) for o, s in assets.models.items()}
 
     def draw_obj_id(self, rng) -> int:
         """The next fruit's obj_id: its class by one draw from ``rng``, its size model from the stream."""

@@ -1,9 +1,10 @@
 """Scene presets (scenes/*.toml): what a scene looks like. All lengths in mm, angles in degrees.
 
-``layout``: "volume" (fruit uniformly in a cube, uniform SO(3) rotations), "canopy" (clusters of
-fruit hanging stem-up from branches among leaves), "single" (one fruit), "orchard" (a procedural citrus
-tree with fruit on its twigs, neighbour trees, ground and sky: the ``[tree]`` and ``[orchard]`` sections,
-see :mod:`hwangmod.scene.orchard`).
+``layout``: a layout of :mod:`hwangmod.scene.layouts` (registered by name): "volume" (fruit uniformly in a
+cube, uniform SO(3) rotations), "canopy" (clusters of fruit hanging stem-up from branches among leaves),
+"single" (one fruit), "orchard" (a procedural citrus tree with fruit on its twigs, neighbour trees, ground
+and sky). Each layout declares the sections it reads (``[clusters]``, ``[leaves]``, ``[branches]``,
+``[tree]``, ``[orchard]``); every preset carries every section, with defaults.
 """
 
 from __future__ import annotations
@@ -11,10 +12,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from hwangmod.core.config import Field as F
-from hwangmod.core.config import load_toml, non_negative, positive, unit_interval, validate
+from hwangmod.core.config import load_toml, non_negative, positive, validate
 from hwangmod.core.errors import SpecError
-from hwangmod.scene import fruit, lights, orchard
-from hwangmod.scene.draws import count_check
+from hwangmod.scene import fruit, layouts, lights
 from hwangmod.scene.render_settings import RENDER_QUALITY
 
 # "render": a preset's own default RGB quality, the cheapest setting bench/quality.py measured to reach
@@ -23,27 +23,10 @@ SCHEMA = {
     "scene": {
         "name": F(str, "scene"),
         "description": F(str, ""),
-        "layout": F("choice", "volume", choices=("volume", "canopy", "single", "orchard")),
+        "layout": F("choice", "volume", choices=tuple(layouts.LAYOUTS)),
     },
     "fruit": fruit.SCHEMA,
-    "clusters": {
-        "count": F("range", [2, 4], count_check),
-        "fruit_per_cluster": F("range", [2, 5], count_check),
-        "spread_mm": F(float, 160.0, positive),
-        "region_mm": F(float, 500.0, positive),
-    },
-    "leaves": {
-        "count": F("range", [8, 20], count_check),
-        "scale": F("range", [0.8, 1.25], positive),
-        "between_fraction": F(float, 0.3, unit_interval),
-        "region_mm": F(float, 450.0, positive),
-    },
-    "branches": {
-        "count": F("range", [0, 2], count_check),
-        "scale": F("range", [0.8, 1.3], positive),
-    },
-    "tree": orchard.TREE_SCHEMA,
-    "orchard": orchard.ORCHARD_SCHEMA,
+    **layouts.sections(),
     "lights": lights.SCHEMA,
     "background": {
         "kinds": F("list", ["foliage", "soil", "sky"]),
@@ -69,7 +52,7 @@ def load_preset(path) -> dict:
         raise SpecError("a scene needs at least one fruit", path, "fruit.count")
     if len(p["fruit"]["classes"]) == 0:
         raise SpecError("no fruit classes", path, "fruit.classes")
-    orchard.check_preset(p, path)
+    layouts.check(p, path)
     p["scene"]["file"] = str(path)
     lights.resolve(p["lights"], path)
     fruit.check(p["fruit"], path)

@@ -1,0 +1,196 @@
+"""The ``orchard`` layout: a procedural citrus tree with fruit hanging from its twigs, neighbour trees, ground, sky.
+
+World frame: mm, Z up, the ground at z ~ 0. The tree stands at the origin; its row runs along world X, the
+alley the robot drives in is on the -Y side (so cameras look roughly along +Y into the canopy), the next row
+stands at +Y (``row_spacing_mm`` away). Every draw of this layout (tree, fruit, neighbours, ground, views)
+comes from the scene's ``tree`` stream (:func:`hwangmod.scene.draws.stream_rng`); lights, Cycles seeds and the
+background are drawn from the scene's main generator exactly as in the other layouts.
+
+Fruit hang from twig tips (:mod:`hwangmod.scene.layouts.orchard_fruit`). The preset's ``[fruit] count`` is
+not used here: the number of fruit is clusters x fruit per cluster (those that fit). Sections: ``[tree]``
+(:data:`TREE_SCHEMA`) and ``[orchard]`` (:data:`ORCHARD_SCHEMA`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hwangmod.core import exact
+from hwangmod.core.config import Field as F
+from hwangmod.core.errors import HwangmodError, SpecError
+from hwangmod.core.geometry import look_at, rot_about
+from hwangmod.scene import tree
+from hwangmod.scene.draws import SEED_MAX, count, count_check, pick, scene_rng, stream_rng, uniform
+from hwangmod.scene.finish import finish_scene
+from hwangmod.scene.fruit import FruitKinds
+from hwangmod.scene.layouts.base import Layout
+from hwangmod.scene.layouts.orchard_fruit import hang_fruit, leaves_touching_fruit
+from hwangmod.scene.spec import SamplingInputs, SceneSpec
+from hwangmod.scene.views import small_camera, view_ok
+
+NEIGHBOUR_GAP_MM = 300.0  # at least this gap between the crowns of the tree and its neighbours
+ALLEY_MIN_MM = 1500.0  # at least this alley between the crowns of two rows
+CAMERA_MIN_HEIGHT_MM = 250.0
+CROWN_EYE_SCALE = 0.9  # cameras start outside the crown ellipsoid shrunk by this factor
+
+
+def _between(lo, hi):
+    def check(v):
+        vals = v if isinstance(v, list) else [v]
+        return None if all(lo <= x <= hi for x in vals) else f"must be within [{lo}, {hi}]"
+    return check
+
+
+def _whole_between(lo, hi):
+    def check(v):
+        return count_check(v) or _between(lo, hi)(v)
+    return check
+
+
+TREE_SCHEMA = {
+    "height_mm": F("range", [1800.0, 2800.0], _between(1000.0, 5000.0)),
+    "trunk_height_mm": F("range", [300.0, 600.0], _between(100.0, 1500.0)),
+    "trunk_radius_mm": F("range", [35.0, 60.0], _between(10.0, 200.0)),
+    "scaffolds": F("range", [3, 5], _whole_between(2, 8)),
+    "crown_ratio": F("range", [0.95, 1.15], _between(0.5, 2.0)),
+    "leaf_density": F(float, 1.0, _between(0.05, 3.0)),
+    "leaf_length_mm": F("range", [60.0, 110.0], _between(20.0, 250.0)),
+    "leaf_width_ratio": F("range", [0.4, 0.5], _between(0.1, 1.0)),
+    "petiole_mm": F("range", [10.0, 15.0], _between(2.0, 40.0)),
+}
+
+ORCHARD_SCHEMA = {
+    "clusters": F("range", [3, 7], _whole_between(1, 50)),
+    "fruit_per_cluster": F("range", [1, 3], _whole_between(1, 10)),
+    "peduncle_mm": F("range", [15.0, 35.0], _between(3.0, 150.0)),
+    "sway_deg": F(float, 15.0, _between(0.0, 60.0)),
+    "neighbours": F(bool, True),
+    "neighbour_lod": F(float, 0.35, _between(0.05, 1.0)),
+    "tree_spacing_mm": F("range", [3800.0, 4600.0], _between(1000.0, 20000.0)),
+    "row_spacing_mm": F("range", [5500.0, 6500.0], _between(2000.0, 20000.0)),
+    "ground_cell_mm": F(float, 400.0, _between(50.0, 2000.0)),
+    "view_azimuth_deg": F(float, 55.0, _between(0.0, 180.0)),
+}
+
+
+def check_preset(p: dict, path) -> None:
+    """Cross-field checks of the [tree] section (SpecError naming the key)."""
+    t = p["tree"]
+    if t["trunk_height_mm"][1] >= t["height_mm"][0] / 2:
+        raise SpecError(f"must stay below half the tree height (min height {t['height_mm'][0]})", path,
+                        "tree.trunk_height_mm")
+
+
+def tree_params(rng, t: dict) -> dict:
+    """One tree's parameters (plain floats) from the preset's [tree] ranges."""
+    return {
+        "height_mm": uniform(rng, t["height_mm"]),
+        "trunk_height_mm": uniform(rng, t["trunk_height_mm"]),
+        "trunk_radius_mm": uniform(rng, t["trunk_radius_mm"]),
+        "scaffolds": count(rng, t["scaffolds"]),
+        "crown_ratio": uniform(rng, t["crown_ratio"]),
+        "leaf_nodes_per_twig_segment": float(t["leaf_density"]),
+        "leaf_length_mm": [float(x) for x in t["leaf_length_mm"]],
+        "leaf_width_ratio": [float(x) for x in t["leaf_width_ratio"]],
+        "petiole_mm": [float(x) for x in t["petiole_mm"]],
+    }
+
+
+def _crown_radius(params: dict) -> float:
+    return (params["height_mm"] - params["trunk_height_mm"]) / 2 * 1.08 * max(params["crown_ratio"], 1.0)
+
+
+def _tree_gen(rng, t: dict, lod: float) -> dict:
+    return {"kind": "citrus_tree", "version": tree.TREE_VERSION, "seed": int(rng.integers(SEED_MAX)),
+            "params": tree_params(rng, t), "lod": float(lod), "peduncles": [], "drop_leaves": []}
+
+
+def _occluder(kind: str, gen: dict, part: str | None, R, t, label: str) -> dict:
+    g = dict(gen, part=part) if part else dict(gen)
+    return {"kind": kind, "mesh": label, "R": np.asarray(R, float), "t": np.asarray(t, float), "scale": 1.0,
+            "generator": g}
+
+
+def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: int) -> SceneSpec:
+    """Sample orchard scene ``scene_index`` (see the module docstring)."""
+    if inputs.sequence:
+        raise HwangmodError("the orchard layout does not support [sequence] trajectories yet "
+                            "(disable [sequence] or use the canopy/volume presets)")
+    rng = scene_rng(inputs.seed, scene_index)
+    trng = stream_rng(inputs.seed, scene_index, "tree")
+    orc = preset["orchard"]
+    gen = _tree_gen(trng, preset["tree"], 1.0)
+    kinds = FruitKinds(preset["fruit"], assets, inputs.seed, scene_index)
+    fruits, peduncles = hang_fruit(trng, preset, assets, kinds, gen)
+    if not fruits:
+        raise HwangmodError(f"scene {scene_index}: could not hang any fruit on the tree without interpenetration")
+    gen["peduncles"] = peduncles
+    gen["drop_leaves"] = leaves_touching_fruit(gen, fruits, assets)
+    tag = f"s{scene_index}_{gen['seed']}"
+    occluders = [_occluder("tree_wood", gen, "wood", np.eye(3), np.zeros(3), f"tree_{tag}_wood"),
+                 _occluder("tree_leaves", gen, "leaves", np.eye(3), np.zeros(3), f"tree_{tag}_leaves")]
+    r_main = _crown_radius(gen["params"])
+    spacing, row = uniform(trng, orc["tree_spacing_mm"]), uniform(trng, orc["row_spacing_mm"])
+    if orc["neighbours"]:
+        for k, (fx, fy) in enumerate(((-1, 0), (1, 0), (-0.5, 1), (0.5, 1))):
+            ng = _tree_gen(trng, preset["tree"], orc["neighbour_lod"])
+            r_nb = _crown_radius(ng["params"])
+            s = max(spacing, r_main + r_nb + NEIGHBOUR_GAP_MM)
+            y = max(row, r_main + r_nb + ALLEY_MIN_MM)
+            pos = np.array([fx * s + trng.normal(0, 150), fy * y + trng.normal(0, 150), 0.0])
+            Rn = rot_about([0, 0, 1], trng.uniform(0, 2 * np.pi))
+            label = f"neighbour{k}_{tag}"
+            occluders += [_occluder("neighbour_wood", ng, "wood", Rn, pos, label + "_wood"),
+                          _occluder("neighbour_leaves", ng, "leaves", Rn, pos, label + "_leaves")]
+    half_x = 2.5 * max(spacing, 2 * r_main + NEIGHBOUR_GAP_MM)
+    ground = {"kind": "ground", "seed": int(trng.integers(SEED_MAX)),
+              "extent_mm": [-half_x, half_x, -row - 2000.0, row + 2500.0],
+              "cell_mm": float(orc["ground_cell_mm"]), "relief_mm": 30.0}
+    occluders.append(_occluder("ground", ground, None, np.eye(3), np.zeros(3), f"ground_{tag}"))
+    views = orchard_views(trng, preset, inputs, assets, fruits, occluders, gen, scene_index)
+    centroid = np.mean([f["t"] for f in fruits], axis=0)
+    return finish_scene(rng, preset, inputs, scene_index, fruits, occluders, views, centroid)
+
+
+# ---------------------------------------------------------------- views
+
+
+def orchard_views(rng, preset, inputs, assets, fruits, occluders, gen, scene_index) -> list[dict]:
+    """Cameras in the alley (-Y side), ``camera.distance_mm`` from a target fruit, looking at it; each
+    view must see a fruit (``camera.min_visible_px``) and have nothing at the lens, else it is redrawn."""
+    cam, orc = preset["camera"], preset["orchard"]
+    sk = tree.skeleton(gen["seed"], gen["params"])
+    small = small_camera(inputs)
+    views = []
+    for _ in range(inputs.views):
+        for _ in range(cam["max_tries"]):
+            v = _orchard_view(rng, cam, orc, fruits, sk, gen["params"]["height_mm"])
+            if v is None:
+                continue
+            if view_ok(v, cam, small, fruits, occluders, assets):
+                views.append(v)
+                break
+        else:
+            raise HwangmodError(f"scene {scene_index}: no camera view with a visible fruit in "
+                                f"{cam['max_tries']} tries (check [camera] and [orchard])")
+    return views
+
+
+def _orchard_view(rng, cam, orc, fruits, sk, height):
+    """One candidate view, or None when its eye is inside the crown, under the ground or too high."""
+    target = pick(rng, fruits)["t"]
+    d = uniform(rng, cam["distance_mm"])
+    el = exact.radians(uniform(rng, cam["elevation_deg"]))
+    az = exact.radians(-90.0 + rng.uniform(-orc["view_azimuth_deg"], orc["view_azimuth_deg"]))
+    eye = target + d * np.array([exact.cos(el) * exact.cos(az), exact.cos(el) * exact.sin(az), exact.sin(el)])
+    look = target + rng.normal(0, cam["look_at_jitter_mm"] / 2, 3)
+    roll = exact.radians(rng.uniform(-cam["roll_deg"], cam["roll_deg"]))
+    q = (eye - sk.centre) / (sk.radii * CROWN_EYE_SCALE)
+    if exact.dot(q, q) < 1.0 or eye[2] < CAMERA_MIN_HEIGHT_MM or eye[2] > height + 1000.0:
+        return None
+    R, t = look_at(eye, look, up=(0, 0, 1), roll_rad=roll)
+    return {"R_w2c": R, "t_w2c": t}
+
+
+LAYOUT = Layout("orchard", "a procedural citrus tree with fruit on its twigs, neighbour trees, ground and sky",
+                sample_orchard, {"tree": TREE_SCHEMA, "orchard": ORCHARD_SCHEMA}, check_preset)
