@@ -303,10 +303,10 @@ def test_near_rotation_rules():
 def test_exporters_skip_images_that_do_not_decode(bp, tmp_path, capsys):
     j = bp / "train_pbr/000000/rgb/000001.jpg"
     j.write_bytes(j.read_bytes()[: len(j.read_bytes()) // 2])
-    for target in ("yolo", "coco"):
-        assert main(["export", target, str(bp), str(tmp_path / target)]) == 0
+    for target in ("yolo", "coco", "linemod", "webdataset"):
+        assert main(["export", target, str(bp), str(tmp_path / target)]) == 0, target
         err = capsys.readouterr().err
-        assert "1 images skipped: their rgb file does not decode" in err and "000001.jpg" in err
+        assert "1 images skipped: their rgb file does not decode" in err and "000001.jpg" in err, target
     names = {p.name for p in (tmp_path / "coco/train_pbr").iterdir()}
     assert len(names) == 5 and "train_pbr_000000_000001.jpg" not in names
 
