@@ -16,9 +16,10 @@ import pytest
 
 from conftest import write_job
 from hwangmod.cli import main
+from hwangmod.core.errors import HwangmodError
 from hwangmod.farm.runner import render_job
 from hwangmod.stats import cli as stats_cli
-from hwangmod.stats import gap
+from hwangmod.stats import gap, sources
 from hwangmod.stats import measure as ms
 
 SPLIT = "train_pbr"
@@ -208,3 +209,12 @@ def test_against_needs_out_and_yolo_boxes_outside_are_refused(ds, tmp_path, caps
     assert main(["stats", str(ds), "--against", str(real), "--out", str(tmp_path / "o")]) == 2
     (line,) = _lines(capsys)[1]
     assert "a.txt: line 1: box" in line and "normalised to [0, 1]" in line
+    (real / "a.txt").write_text("0 0.5 0.5 0.4 0.2\n")
+    (real / "meta.json").write_text('{"camera": "D435"}')  # JSON, not COCO: passed over
+    recs, kind = sources.real_images(real)
+    boxes, masks = recs[0].labels(30, 20)
+    assert kind == "YOLO" and masks is None and np.allclose(boxes, [[9, 8, 21, 12]])  # (0.3..0.7)·30, (0.4..0.6)·20
+    (real / "a.txt").unlink()
+    (real / "a.png").unlink()
+    with pytest.raises(HwangmodError, match='meta.json: not a COCO instances file'):
+        sources.real_images(real)

@@ -120,24 +120,32 @@ def _bop_labels(sl: layout.SceneLayout, im_id: int, n: int, info) -> Labels:
 
 
 def real_images(real) -> tuple[list[LabelledImage], str]:
-    """(images, "COCO" | "YOLO") of the folder ``real`` (or one COCO json file); see the module docstring."""
+    """(images, "COCO" | "YOLO") of the folder ``real`` (or one COCO json file); see the module docstring.
+    A json file that is JSON but not COCO instances (a tool's metadata) is passed over, unless nothing else
+    in the folder has labels; one that is not JSON at all is an error."""
     real = Path(real)
     if real.is_file() and real.suffix.lower() == ".json":
-        return coco_images(real, real.parent), "COCO"
+        return coco_images(real, real.parent, load_coco(real)), "COCO"
     if not real.is_dir():
         raise HwangmodError("real-image folder not found", real)
-    cocos = sorted([*real.glob("*.json"), *(real / "annotations").glob("*.json")])
-    if cocos:
-        return [im for c in cocos for im in coco_images(c, real)], "COCO"
+    found, other = [], []
+    for c in sorted([*real.glob("*.json"), *(real / "annotations").glob("*.json")]):
+        doc = load_coco(c, strict=False)
+        (found if doc is not None else other).append((c, doc))
+    if found:
+        return [im for c, doc in found for im in coco_images(c, real, doc)], "COCO"
     out = yolo_images(real)
     if not out:
+        if other:
+            load_coco(other[0][0])  # raises: why the json there is not COCO
         raise HwangmodError("no images found (looked for COCO json in the folder and annotations/, and for "
                             f"{'/'.join(IMAGE_EXTS)} images with YOLO .txt labels)", real)
     return out, "YOLO"
 
 
-def load_coco(path: Path) -> dict:
-    """The COCO instances file as a dict; one-line FormatError when it is not JSON or not COCO instances."""
+def load_coco(path: Path, strict: bool = True) -> dict | None:
+    """The COCO instances file as a dict; one-line FormatError when it is not JSON, or (``strict``; else
+    None) when it is JSON but not COCO instances."""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
@@ -147,12 +155,14 @@ def load_coco(path: Path) -> dict:
                           path) from None
     if not isinstance(doc, dict) or not isinstance(doc.get("images"), list) or \
             not isinstance(doc.get("annotations"), list):
+        if not strict:
+            return None
         raise FormatError('not a COCO instances file (needs "images" and "annotations" lists)', path)
     return doc
 
 
-def coco_images(path: Path, real: Path) -> list[LabelledImage]:
-    doc = load_coco(path)
+def coco_images(path: Path, real: Path, doc: dict) -> list[LabelledImage]:
+    """The images of the COCO instances ``doc`` (read from ``path``; file names looked up as documented)."""
     anns = defaultdict(list)
     for k, a in enumerate(doc["annotations"]):
         if not isinstance(a, dict) or "image_id" not in a or "bbox" not in a:
