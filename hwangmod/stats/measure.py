@@ -124,7 +124,7 @@ def _scale(bgr, boxes, masks, work_size: int):
     bgr = cv2.resize(bgr, (w, h), interpolation=cv2.INTER_AREA)
     boxes = boxes * [w / W, h / H, w / W, h / H]
     if masks is not None:
-        masks = [cv2.resize(m.view(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0 for m in masks]
+        masks = [cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0 for m in masks]
     return bgr, boxes, masks
 
 
@@ -148,15 +148,14 @@ def measure_image(bgr: np.ndarray, boxes: np.ndarray, masks, fruit_pixels: str =
     for k, b in enumerate(boxes):
         m = None if masks is None else masks[k]
         if m is not None and m.any():
-            sel = m
+            h, sv = hu[m], hsv[m]
             fruit |= m
         else:
-            rows, cols = box_pixels(b, W, H, shrink=0.5)
-            sel = np.zeros((H, W), bool)
-            sel[rows, cols] = True
+            patch = box_pixels(b, W, H, shrink=0.5)
+            h, sv = hu[patch].ravel(), hsv[patch].reshape(-1, 3)
             if masks is None:
                 fruit[box_pixels(b, W, H)] = True
-        hsv_med[k] = np.median(hu[sel]), np.median(hsv[..., 1][sel]), np.median(hsv[..., 2][sel])
+        hsv_med[k] = np.median(h), np.median(sv[:, 1]), np.median(sv[:, 2])
     bg = ~fruit
     nonfruit = (np.bincount((hu[bg] - HUE_BINS[0]).ravel(), minlength=len(HUE_BINS)),
                 np.bincount(hsv[..., 1][bg].ravel(), minlength=256), np.bincount(hsv[..., 2][bg].ravel(), minlength=256))
