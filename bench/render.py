@@ -2,9 +2,12 @@
 
 Default: the presets side by side (``--presets volume,orchard``, each scenes/<preset>.toml as shipped, the
 orchard with the sized models), 640x480, 32 spp, adaptive sampling off, ``--scenes`` x 2 views, ``--runs``
-fresh processes per preset (alternating order): s/image per stage (the label render its own stage),
-images/hour, peak RSS; then one process over a ``--memory-scenes`` orchard shard (160x120, 4 spp): RSS
-after every scene. Results: bench/results/render_presets.json.
+fresh processes per preset (alternating order): each preset's **time budget** — wall s/image per stage
+(process start + imports, sampling, scene build, Cycles RGB render, label render, depth noise and camera
+effects when on, annotation, writing, finalize; min / median / max), its share of the wall and CPU s/image
+(``--baseline`` an earlier results file: each stage's median against it, so a regression shows by
+stage) — images/hour, peak RSS; then one process over a ``--memory-scenes`` orchard shard (160x120,
+4 spp): RSS after every scene. Results: bench/results/render_presets.json.
 
 ``--bare``: hwangmod's Cycles render of a job against a BARE Cycles render of the same SceneSpecs.
 
@@ -16,7 +19,7 @@ and go into the .blend unchanged.
 Per run, each side is one fresh process timed from outside (process start and ``import bpy`` included):
 
 * **hwangmod**: ``render_job`` on the job (sample -> build -> Cycles with depth + index passes into a
-  multilayer EXR -> decode -> annotate + write BOP files -> finalize); the stages come from its summary.
+  multilayer EXR -> decode -> annotate -> write BOP files -> finalize); the stages come from its summary.
 * **bare**: plain bpy, no hwangmod module imported: open the .blend that hwangmod's renderer built from
   the same ``scene_spec.json`` (exported once, untimed, before the first bare run), disable the Z and
   object-index passes, output an 8-bit PNG of the Combined pass, set each view's camera matrix and Cycles
@@ -24,7 +27,8 @@ Per run, each side is one fresh process timed from outside (process start and ``
 
 "wall / bare wall" divides the two process walls of the same run; the sides alternate in order from run
 to run. Every figure is given as min / median / max over ``--runs`` runs (none is best-of-N).
-Run: .venv/bin/python bench/render.py [--runs 3] [--scenes 2] [--samples 32] [--width 640 --height 480] [--bare]
+Run: .venv/bin/python bench/render.py [--runs 3] [--scenes 2] [--samples 32] [--width 640 --height 480]
+     [--presets volume,orchard] [--baseline old.json] [--memory-scenes 50] [--bare]
 """
 
 from __future__ import annotations
@@ -50,8 +54,10 @@ t0 = time.perf_counter()
 from hwangmod.farm.runner import render_job
 s = render_job(sys.argv[1], out=sys.argv[2], progress=False)
 import resource
-print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), "in_process_s": time.perf_counter() - t0,
-                                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), "stages_cpu": dict(s.stages_cpu),
+                                  "cpu_s": ru.ru_utime + ru.ru_stime, "in_process_s": time.perf_counter() - t0,
+                                  "peak_rss_mb": ru.ru_maxrss / 1024}))
 """
 
 # one process renders a long shard (one render_job, as a farm node does): resident memory after each scene
@@ -189,14 +195,60 @@ def _job(d: Path, a, preset: str | None = None, scenes: int | None = None, width
     return d / f"{name}.toml"
 
 
-STAGES = ("sample", "build", "render", "label pass", "effects", "annotate+write", "finalize")
+STAGES = ("sample", "build", "render", "label pass", "depth noise", "effects", "annotate", "write", "finalize")
+# the time budget's rows: the runner's stages (farm/pipeline.py) under their names here
+BUDGET = {"sample": "sampling (SceneSpec)", "build": "scene build", "render": "Cycles RGB render",
+          "label pass": "label render (1 spp, 0.01 px)", "depth noise": "depth noise", "effects": "camera effects",
+          "annotate": "annotation (masks, gt_info)", "write": "writing (BOP files, rename)", "finalize": "finalize"}
+START = "process start + imports + engine init"
+
+
+def budget_rows(name: str, runs: list[dict], baseline: dict | None = None) -> list[dict]:
+    """One preset's time budget: per stage, wall s per image (min / median / max over the runs), its share
+    of the median wall, and CPU s per image (this process, every thread: ``process_time``; the label
+    render's CPU stays in the RGB render's). "process start ..." is the wall (CPU) left outside the stages.
+    ``baseline``: {stage: median wall s/image} of an earlier run -> a "vs baseline" column (ratio)."""
+    n = runs[0]["images"]
+    walls = [x["wall_s"] / n for x in runs]
+    per = {START: ([(x["wall_s"] - sum(x["stages"].values())) / n for x in runs],
+                   [(x.get("cpu_s", 0.0) - sum(x.get("stages_cpu", {}).values())) / n for x in runs])}
+    for k in STAGES:
+        if any(k in x["stages"] for x in runs):
+            per[BUDGET[k]] = ([x["stages"].get(k, 0.0) / n for x in runs],
+                              [x.get("stages_cpu", {}).get(k, 0.0) / n for x in runs])
+    per["wall (process incl. start)"] = (walls, [x.get("cpu_s", 0.0) / n for x in runs])
+    med_wall = spread(walls)["median"]
+    rows = []
+    for stage, (wall, cpu) in per.items():
+        w, c = spread(wall), spread(cpu)
+        row = {"preset": name, "stage": stage, "runs": w["runs"], "min_s_per_image": w["min"],
+               "median_s_per_image": w["median"], "max_s_per_image": w["max"],
+               "share_of_wall": f"{100 * w['median'] / med_wall:.1f} %",
+               "cpu_s_per_image": "in RGB render" if stage == BUDGET["label pass"] else c["median"]}
+        if baseline is not None:
+            b = baseline.get(stage)
+            row["vs_baseline"] = f"{w['median'] / b:.2f}x" if b else "-"
+        rows.append(row)
+    return rows
+
+
+def _baseline(path) -> dict:
+    """{preset: {stage: median s/image}} from an earlier bench/results/render_presets.json."""
+    if not path:
+        return {}
+    out: dict = {}
+    for r in json.loads(Path(path).read_text())["rows"]:
+        out.setdefault(r["preset"], {})[r["stage"]] = r["median_s_per_image"]
+    return out
 
 
 def presets_bench(a) -> None:
-    """Each preset's job in fresh processes, alternating presets run by run: s/image, stages, images/hour,
-    peak RSS; then one process over a long orchard shard: RSS after every scene."""
+    """Each preset's job in fresh processes, alternating presets run by run: its time budget (s/image per
+    stage, share, CPU s), images/hour, peak RSS; then one process over a long orchard shard: RSS after
+    every scene."""
     names = a.presets.split(",")
     runs = {p: [] for p in names}
+    base = _baseline(a.baseline)
     with tempfile.TemporaryDirectory() as d:
         d = Path(d)
         jobs = {p: _job(d, a, p, name=p) for p in names}
@@ -212,14 +264,8 @@ def presets_bench(a) -> None:
             mem = _child(MEMORY, mjob, d / "memory-out")[1]["rss_mb"]
     rows = []
     for p in names if a.runs else []:
+        rows += budget_rows(p, runs[p], base.get(p) if a.baseline else None)
         n = runs[p][0]["images"]
-        other = [x["wall_s"] - sum(x["stages"].get(k, 0.0) for k in STAGES) for x in runs[p]]
-        for stage, values in [("process start + imports + renderer init", other)] + [
-                (k, [x["stages"].get(k, 0.0) for x in runs[p]]) for k in STAGES] + [
-                ("wall (process incl. start)", [x["wall_s"] for x in runs[p]])]:
-            sp = spread([v / n for v in values])
-            rows.append({"preset": p, "stage": stage, "runs": sp["runs"], "min_s_per_image": sp["min"],
-                         "median_s_per_image": sp["median"], "max_s_per_image": sp["max"]})
         for stage, values in (("images/hour", [3600 * n / x["wall_s"] for x in runs[p]]),
                               ("peak RSS, MB", [x["peak_rss_mb"] for x in runs[p]])):
             sp = spread(values)
@@ -254,6 +300,8 @@ def main() -> None:
     ap.add_argument("--memory-scenes", type=int, default=50, help="orchard scenes in the memory run (0: skip)")
     ap.add_argument("--adaptive", type=float, default=0.0,
                     help="presets mode: Cycles' adaptive sampling threshold (0 = off: exactly --samples per pixel)")
+    ap.add_argument("--baseline", help="presets mode: an earlier bench/results/render_presets.json (copy it first): "
+                    "each stage's median against it")
     ap.add_argument("--bare", action="store_true", help="instead: hwangmod against a bare Cycles render")
     a = ap.parse_args()
     if not a.bare:
@@ -292,12 +340,11 @@ def main() -> None:
         rows.append({"side": side, "stage": stage, "runs": s["runs"], "min_s": s["min"], "median_s": s["median"],
                      "max_s": s["max"], "median_per_image_s": s["median"] / n if per_image else ""})
 
-    stages = ("sample", "build", "render", "annotate+write", "finalize")
-    row("hwangmod", "process start + imports + renderer init",
-        [x["wall_s"] - sum(x["stages"].get(k, 0.0) for k in stages) for x in hw_runs])
-    labels = {"render": "Cycles render (depth + index passes, EXR write + decode)"}
-    for k in stages:
-        row("hwangmod", labels.get(k, k), [x["stages"].get(k, 0.0) for x in hw_runs])
+    row("hwangmod", START, [x["wall_s"] - sum(x["stages"].values()) for x in hw_runs])
+    labels = {**BUDGET, "render": "Cycles render (depth + index passes, EXR write + decode)"}
+    for k in STAGES:
+        if any(k in x["stages"] for x in hw_runs):
+            row("hwangmod", labels[k], [x["stages"].get(k, 0.0) for x in hw_runs])
     row("hwangmod", "wall (process incl. start)", [x["wall_s"] for x in hw_runs])
     row("bare", "process start + import bpy", [x["wall_s"] - x["load_s"] - x["render_s"] for x in bare_runs])
     row("bare", "open .blend + set passes/output", [x["load_s"] for x in bare_runs])
