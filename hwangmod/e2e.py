@@ -1,14 +1,19 @@
 """``hwangmod e2e``: the end-to-end proof that a model trained on hwangmod data works.
 
-Renders a training set (single-fruit and multi-fruit scenes) and held-out test sets with other seeds,
-merges the training parts, trains the bundled EfficientPose within the time budget, predicts the test
-sets and evaluates: ADD-S@10 % (and the rest of the accuracy table) on single-fruit scenes, ripeness
-accuracy on multi-fruit scenes, inference FPS. Prints one report and writes OUT/report.json.
-Cycles renders when bpy is installed (the raster engine otherwise, and the report says so).
+Renders a training set (single-fruit scenes and scenes of ``--preset``: orchard, the product's default, or
+volume) and held-out test sets of both with other seeds (:func:`part_seeds`: training and test job seeds
+never meet), merges the training parts, trains the bundled EfficientPose for the time budget or exactly
+``--steps`` steps, predicts the test sets and evaluates: ADD-S@10 %, the stem-axis error and the
+translation error (and the rest of the accuracy table) on single-fruit scenes, the same plus detection and
+ripeness on the preset's scenes, inference FPS; with ``--real-test`` the detection figures on real photos
+(:mod:`hwangmod.evaluate.real`). Every rate has its population beside it (``populations``); CPU seconds
+per phase and the machine's load average say what the run had. Prints one report and writes
+OUT/report.json. Cycles renders when bpy is installed (the raster engine otherwise, and the report says so).
 
 The harness is model-agnostic and imports farm and evaluate only: the model comes in as ``trainer``
-(a class like :class:`hwangmod.pose.train.Trainer`) and ``predict`` (like
-:func:`hwangmod.pose.predict.predict_split`). ``hwangmod e2e`` (:mod:`hwangmod.pose.cli`) passes the bundled
+(a class like :class:`hwangmod.pose.train.Trainer`), ``predict`` (like
+:func:`hwangmod.pose.predict.predict_split`) and ``predict_images`` (like
+:func:`hwangmod.pose.predict.predict_images`). ``hwangmod e2e`` (:mod:`hwangmod.pose.cli`) passes the bundled
 EfficientPose, so pose imports e2e and never the other way round.
 """
 
@@ -49,28 +54,16 @@ def adds_at_10(instances: list[dict]) -> dict:
 
 
 def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str, engine: str, w: int, h: int, spp: int):
-    path.write_text(f"""
-[job]
-name = "{path.stem}"
-split = "{split}"
-scenes = {scenes}
-views = 2
-seed = {seed}
-scene = "{REPO / 'scenes' / (preset + '.toml')}"
-output = "{out}"
-models = "{REPO / 'meshes' / 'models'}"
-occluders = "{REPO / 'meshes' / 'occluders'}"
-[render]
-engine = "{engine}"
-width = {w}
-height = {h}
-samples = {spp}
-adaptive_threshold = 0.0
-denoiser = "none"
-light_bounces = 4
-[depth_noise]
-enabled = true
-""")
+    """Write one rendered part's job spec (through the one job-TOML builder) -> its path."""
+    from hwangmod.farm.job import job_toml
+
+    path.write_text(job_toml(
+        job={"name": path.stem, "split": split, "scenes": scenes, "views": 2, "seed": seed,
+             "scene": REPO / "scenes" / f"{preset}.toml", "output": out, "models": REPO / "meshes" / "models",
+             "occluders": REPO / "meshes" / "occluders"},
+        render={"engine": engine, "width": w, "height": h, "samples": spp, "adaptive_threshold": 0.0,
+                "denoiser": "none", "light_bounces": 4},
+        depth_noise={"enabled": True}))
     return path
 
 

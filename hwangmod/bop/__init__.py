@@ -8,6 +8,7 @@
 * :mod:`~hwangmod.bop.images` — rgb / depth / mask images (16-bit depth clipped, never wrapped);
 * :mod:`~hwangmod.bop.gt_info`, :mod:`~hwangmod.bop.coco`, :mod:`~hwangmod.bop.valid_poses`,
   :mod:`~hwangmod.bop.targets` — the toolkit's rules for the derived files;
+* :mod:`~hwangmod.bop.stem` — the stem axis, point and pixel of an instance, derived from pose and model (no file);
 * :mod:`~hwangmod.bop.writer` — writing a scene folder and the split files from finished annotations
   (explicit arguments; no job spec, no annotation: that is hwangmod.annotate.masks).
 
