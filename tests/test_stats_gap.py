@@ -178,6 +178,13 @@ def _not_json(coco, tmp_path):
     return real
 
 
+def _image_missing(coco, tmp_path):
+    real = tmp_path / "missing"
+    shutil.copytree(coco, real)
+    sorted((real / SPLIT).iterdir())[0].unlink()
+    return real
+
+
 def _labels_only(coco, tmp_path):
     lab = tmp_path / "yololess" / "labels" / "train"
     lab.mkdir(parents=True)
@@ -190,6 +197,7 @@ def _labels_only(coco, tmp_path):
     (_not_json, "instances_x.json: not a COCO json file: not JSON"),
     (_bad_coco_box, "lies outside the 160×120 image"),
     (_labels_only, "a.txt: a YOLO label file without its image"),
+    (_image_missing, f"instances_{SPLIT}.json: image 'train_pbr_000000_000000.jpg' (id 1) not found in"),
 ])
 def test_bad_real_input_is_one_line_exit_2(ds, coco, tmp_path, capsys, make, text):
     real = make(coco, tmp_path)
