@@ -120,6 +120,17 @@ def test_every_command_runs_from_its_package_cli(path):
     args = build_parser().parse_args([*path.split(), *argv])
     assert args.cmd == path.split()[0]
     assert callable(args.func) and args.func.__module__ == module
+    # each package's commands that do different things run different functions (a copy-paste slip in
+    # set_defaults would send one command to another's)
+    if path in ("train", "predict", "e2e"):
+        assert args.func.__name__ == f"run_{path}"
+
+
+def test_e2e_defaults_are_the_documented_ones():
+    a = build_parser().parse_args(["e2e"])
+    assert (a.preset, a.steps, a.real_test, a.input, a.budget_min, a.seed) == ("orchard", None, None, None, 15.0, 0)
+    a = build_parser().parse_args(["e2e", "--preset", "volume", "--steps", "40", "--real-test", "photos"])
+    assert (a.preset, a.steps, a.real_test) == ("volume", 40, "photos")
 
 
 # One ordinary mistake per package: (argv, text the single stderr line must contain).
@@ -134,6 +145,10 @@ BAD_INPUT = {
     "track": (["track", "{tmp}", "--split", "s", "--from-gt", "--out", "{tmp}/o", "--drop", "2"],
               "need 0 <= --drop < 1"),
     "pose": (["train", "{tmp}", "--out", "{tmp}/run", "--epochs", "0"], "--epochs >= 1"),
+    "pose e2e steps": (["e2e", "--out", "{tmp}/e", "--steps", "0"], "--steps must be at least 1, got 0"),
+    "pose e2e real-test": (["e2e", "--out", "{tmp}/e", "--real-test", "{tmp}/none"], "none: --real-test folder not found"),
+    "pose e2e rgbd photos": (["e2e", "--out", "{tmp}/e", "--real-test", "{tmp}", "--input", "rgbd"],
+                             "exactly one COCO instances file"),
     "annotate calibrate": (["calibrate", "{tmp}/a.png", "--board", "zz", "--square", "25"],
                            "--board must be COLSxROWS"),
     "annotate split": (["split", "{tmp}", "--split", "s", "--into", "a:b"], "--into parts are NAME:PERCENT, got 'a:b'"),
@@ -148,7 +163,7 @@ BAD_INPUT = {
 def test_bad_input_is_one_line_and_exit_2(case, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(REPO)
     argv, text = BAD_INPUT[case]
-    if case == "pose":
+    if case.startswith("pose"):
         pytest.importorskip("torch")  # without torch the line names the missing extra instead
     rc = main([a.replace("{tmp}", str(tmp_path)) for a in argv])
     err = capsys.readouterr().err
