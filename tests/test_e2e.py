@@ -239,3 +239,16 @@ def test_cross_domain_table_is_train_by_test(tmp_path):
         for test in ("single", "canopy"):
             n = sum(i["visib_fract"] >= 0.1 for gts in _gt(tmp_path / "x" / f"test-{test}").values() for _, _, i in gts)
             assert row[test]["instances"] == n > 0
+
+
+def test_rgbd_model_is_refused_on_photos_without_depth(tmp_path):
+    import cv2
+
+    from hwangmod.core.errors import HwangmodError
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    (tmp_path / "a.json").write_text(json.dumps({"images": [{"id": 1, "file_name": "a.png", "width": 8, "height": 8}],
+                                                 "annotations": [], "categories": []}))
+    with pytest.raises(HwangmodError, match="an rgbd model cannot run on them: use --input rgb"):
+        run_e2e(tmp_path / "o", real_test=tmp_path, input="rgbd", trainer=None, predict=None)
+    assert not (tmp_path / "o").exists()  # refused before anything was rendered
