@@ -2,7 +2,7 @@
 
 model.py (EfficientNet-style backbone with compound scaling, BiFPN, class / box / rotation / translation
 heads), geometry.py (axis-angle, translation from centre + depth with K), losses.py (focal, smooth-L1,
-transformation loss), augment.py (6D and colour augmentation), train.py, predict.py, and cli.py (the
+transformation loss, stem-axis loss), augment.py (6D and colour augmentation), train.py, predict.py, and cli.py (the
 ``train``, ``predict`` and ``e2e`` commands; it imports torch only when a command runs, and hands this
 package's Trainer and predict_split to the model-agnostic :func:`hwangmod.e2e.run_e2e`). docs/trainer.md
 says what differs from the paper and why.
