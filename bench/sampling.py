@@ -1,6 +1,7 @@
 """Benchmark: scene sampling (``sample_scene``) per preset, the stage that hwangmod/core/exact.py's
 machine-independent arithmetic runs in. 640x480 job (the default camera), scenes 0..--scenes-1 per run,
-one warm-up scene untimed; every figure is seconds per scene, min / median / max over ``--runs`` runs.
+one warm-up scene untimed; every figure is CPU seconds (``time.process_time``: this process, all threads)
+per scene, min / median / max over ``--runs`` runs.
 Run: .venv/bin/python bench/sampling.py [--runs 3] [--scenes 4]
 """
 
@@ -35,13 +36,13 @@ def main(argv=None) -> None:
         sample_scene(job.preset, job.sampling(), assets, 0)
         runs = []
         for _ in range(a.runs):
-            t = time.perf_counter()
+            t = time.process_time()
             for k in range(a.scenes):
                 sample_scene(job.preset, job.sampling(), assets, k)
-            runs.append((time.perf_counter() - t) / a.scenes)
+            runs.append((time.process_time() - t) / a.scenes)
         s = spread(runs)
-        rows.append({"preset": preset, "runs": s["runs"], "s/scene min": s["min"], "median": s["median"], "max": s["max"]})
-    report("sampling", rows, {"scenes_per_run": a.scenes})
+        rows.append({"preset": preset, "runs": s["runs"], "cpu s/scene min": s["min"], "median": s["median"], "max": s["max"]})
+    report("sampling", rows, {"scenes_per_run": a.scenes, "clock": "process_time (CPU seconds)"})
 
 
 if __name__ == "__main__":

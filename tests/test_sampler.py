@@ -155,3 +155,24 @@ def test_renderers_import_the_spec_not_the_sampler():
         tree = ast.parse((Path(REPO) / "hwangmod" / "render" / name).read_text())
         mods = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
         assert "hwangmod.scene.spec" in mods and "hwangmod.scene.sampler" not in mods, name
+
+
+def test_hull_test_culls_agree_with_the_full_product(setup):
+    """inside_hull's inscribed-sphere and spread-facet culls change no answer: against the plain N x F
+    product and (margin 0) scipy's Delaunay point location, on points in a shell around a fruit's hull."""
+    from scipy.spatial import Delaunay
+
+    from hwangmod.scene.assets import any_inside_hull, inside_hull
+
+    shape = setup[1].models[1]
+    eq, v = shape.hull_eq, shape.mesh.vertices
+    rng = np.random.default_rng(3)
+    d = rng.normal(size=(6000, 3))
+    pts = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0.5, 1.1, (6000, 1)) * shape.radius
+    for margin in (0.0, 0.5, 3.0):
+        ref = (pts @ eq[:, :3].T + eq[:, 3]).max(axis=1) <= margin
+        assert 0 < ref.sum() < len(pts)
+        assert np.array_equal(inside_hull(eq, pts, margin), ref), margin
+        outside = pts[~ref]
+        assert not any_inside_hull(eq, outside, margin) and any_inside_hull(eq, outside[:50].tolist() + [[0, 0, 0]], margin)
+    assert np.array_equal(inside_hull(eq, pts), Delaunay(v).find_simplex(pts) >= 0)

@@ -110,9 +110,56 @@ def load_assets(models_dir, occluders_dir, obj_ids, models_eval_dir=None, spec_p
     return SceneAssets(models, info, leaves, branches, str(models_dir), str(models_eval_dir or ""))
 
 
+INNER_SLACK = 1e-9  # relative: points this much inside the inscribed sphere count as inside without a test
+CULL_DIRECTIONS = 64  # facets probed first: the hull's most extreme facet in each of these directions
+
+
 def inside_hull(eq: np.ndarray, pts: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """Which points lie inside the hull grown by ``margin`` (mm)."""
-    return (exact.mm(pts, eq[:, :3].T) + eq[:, 3]).max(axis=1) <= margin
+    """Which points (the hull's frame, mm) lie inside the hull (unit-normal halfspaces ``eq``) grown by
+    ``margin`` — exactly ``max_f(n_f . p + d_f) <= margin``, computed for fewer (point, facet) pairs.
+
+    Two culls decide most points before that N x F product: a point inside the inscribed sphere (radius
+    ``min_f -d_f``, grown by the margin, less :data:`INNER_SLACK`) is inside; a point outside one of ~64
+    spread facets (the same values, bit for bit, as the full product's) is outside. Only the rest are
+    tested against every facet."""
+    return _hull_test(eq, np.asarray(pts, float), margin, first_only=False)
+
+
+def any_inside_hull(eq: np.ndarray, pts: np.ndarray, margin: float = 0.0) -> bool:
+    """``inside_hull(eq, pts, margin).any()``, stopping at the first point known to be inside."""
+    return bool(_hull_test(eq, np.asarray(pts, float), margin, first_only=True).any())
+
+
+def _hull_test(eq, pts, margin, first_only):
+    out = np.zeros(len(pts), bool)
+    if len(pts) == 0:
+        return out
+    r_in = float((-eq[:, 3]).min()) + margin
+    if r_in > 0:
+        out = exact.dot(pts, pts) <= (r_in * (1 - INNER_SLACK)) ** 2
+        if first_only and out.any():
+            return out
+    todo = np.flatnonzero(~out)
+    if len(todo) == 0:
+        return out
+    sub = _spread_facets(eq)
+    if len(sub) < len(eq):  # outside one of these facets -> outside the hull
+        near = (exact.mm(pts[todo], eq[sub, :3].T) + eq[sub, 3]).max(axis=1) <= margin
+        todo = todo[near]
+        if len(todo) == 0:
+            return out
+    out[todo] = (exact.mm(pts[todo], eq[:, :3].T) + eq[:, 3]).max(axis=1) <= margin
+    return out
+
+
+def _spread_facets(eq: np.ndarray, n: int = CULL_DIRECTIONS) -> np.ndarray:
+    """Indices of the facets whose normals lie closest to ``n`` Fibonacci-sphere directions."""
+    if len(eq) <= n:
+        return np.arange(len(eq))
+    k = np.arange(n) + 0.5
+    phi, z = np.pi * (1 + np.sqrt(5.0)) * k, 1 - 2 * k / n
+    dirs = np.c_[np.sqrt(1 - z * z) * exact.cos(phi), np.sqrt(1 - z * z) * exact.sin(phi), z]
+    return np.unique(np.argmax(exact.mm(dirs, eq[:, :3].T), axis=1))
 
 
 def shapes_collide(a: Shape, Ra, ta, sa, b: Shape, Rb, tb, sb, margin: float = 0.0, both: bool = True) -> bool:
@@ -140,4 +187,4 @@ def _probes_inside(world_pts, b: Shape, Rb, tb, sb, margin) -> bool:
     if not near.any():
         return False
     local = exact.mm(d[near], np.asarray(Rb)) / sb
-    return bool(inside_hull(b.hull_eq, local, margin / sb).any())
+    return any_inside_hull(b.hull_eq, local, margin / sb)

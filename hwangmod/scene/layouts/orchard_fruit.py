@@ -18,7 +18,7 @@ import numpy as np
 
 from hwangmod.core import exact
 from hwangmod.scene import tree
-from hwangmod.scene.assets import inside_hull, shapes_collide
+from hwangmod.scene.assets import any_inside_hull, inside_hull, shapes_collide
 from hwangmod.scene.draws import count, pick, uniform
 from hwangmod.scene.fruit import stem_up
 
@@ -93,7 +93,7 @@ def fruit_hits_wood(shape, R, t, p0, p1, r, margin: float = WOOD_MARGIN_MM) -> b
         return True
     local = exact.mm(tube_probes(a, b, rr) - t, np.asarray(R))
     local = local[exact.dot(local, local) <= (shape.radius + margin) ** 2]
-    return bool(inside_hull(shape.hull_eq, local, margin).any())
+    return any_inside_hull(shape.hull_eq, local, margin)
 
 
 def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]:
