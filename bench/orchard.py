@@ -1,16 +1,21 @@
 """Benchmark: the orchard preset — tree generation, sampling, triangle counts, and (``--cycles``) Cycles time
 per image of orchard vs volume.
 
-Sampling (no bpy): for each of ``--scenes`` scenes of a job on scenes/orchard.toml, with every generator
-cache cleared first (cold, as in a fresh render process): ``tree gen s`` regenerates the scene's generated
-meshes from its spec (main tree, 4 neighbours, ground), ``sample s`` is ``sample_scene`` itself (it builds
-the trees it needs, hangs fruit, tests collisions and the views' visibility at 1/4 size). Figures are
-min / median / max over the scenes.
+Sampling (no bpy): ``--runs`` runs over scenes 0..``--scenes``-1 of a job on scenes/orchard.toml (640x480,
+2 views), every generator cache cleared before each scene (cold, as in a fresh render process):
+``sample`` is ``sample_scene`` itself (it builds the trees it needs, hangs fruit, tests collisions and the
+views' visibility at 1/4 size), ``tree gen`` regenerates the scene's generated meshes from its spec (main
+tree, 4 neighbours, ground). Figures are CPU seconds (``time.process_time``) per scene, the mean of a run's
+scenes, min / median / max over the runs; fruit and triangle counts are min / median / max over the scenes.
+
+Scene build (``--build``, bpy): one fresh process samples the same scenes, then times
+``BlenderRenderer.build(spec, assets)`` (Blender meshes, materials, world, camera; no render) per scene in
+CPU seconds, ``--runs`` runs, and reports the process's peak resident memory.
 
 Cycles (``--cycles``): one fresh process per preset runs ``render_job`` on ``--scenes`` scenes x ``--views``
 views at ``--width`` x ``--height``, ``--samples`` spp (adaptive sampling off, no denoiser, 4 bounces),
 and reports its stages per image: build, render, annotate+write.
-Run: .venv/bin/python bench/orchard.py [--scenes 5] [--cycles --width 320 --height 240 --samples 32]
+Run: .venv/bin/python bench/orchard.py [--runs 3 --scenes 4] [--build] [--cycles --width 320 --height 240 --samples 32]
 """
 
 from __future__ import annotations
@@ -63,48 +68,84 @@ def _clear_caches():
         f.cache_clear()
 
 
+BUILD = r"""
+import json, resource, sys, time
+from hwangmod.farm.job import load_job
+from hwangmod.render import create_engine
+from hwangmod.scene.assets import load_assets
+from hwangmod.scene.sampler import sample_scene
+job = load_job(sys.argv[1])
+j = job.job
+assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
+specs = [sample_scene(job.preset, job.sampling(), assets, k) for k in range(int(sys.argv[2]))]
+eng = create_engine(job.render)
+runs = []
+for _ in range(int(sys.argv[3])):
+    t = time.process_time()
+    for s in specs:
+        eng.build(s, assets)
+    runs.append((time.process_time() - t) / len(specs))
+eng.close()
+print("BENCH_JSON " + json.dumps({"runs": runs, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def _job(tmp: Path, args, preset="orchard", views=2, width=640, height=480, samples=1) -> Path:
+    p = tmp / f"{preset}.toml"
+    p.write_text(JOB.format(preset=preset, scenes=args.scenes, views=views, repo=REPO, out=tmp / preset,
+                            width=width, height=height, samples=samples))
+    return p
+
+
+def _row(what, values, fmt=".3f") -> dict:
+    return {"what": what, **{k: f"{v:{fmt}}" if k != "runs" else v for k, v in spread(values).items()}}
+
+
 def sampling(args, tmp: Path) -> list[dict]:
     from hwangmod.farm.job import load_job
     from hwangmod.scene.assets import load_assets
-    from hwangmod.scene.presets import load_preset
     from hwangmod.scene.sampler import sample_scene
 
-    p = tmp / "orchard.toml"
-    p.write_text(JOB.format(preset="orchard", scenes=args.scenes, views=2, repo=REPO, out=tmp / "o", width=640,
-                            height=480, samples=1))
-    job = load_job(p)
+    job = load_job(_job(tmp, args))
     j = job.job
     assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
-    preset = load_preset(j["scene"])
-    gen_s, samp_s, tris, fruit = [], [], {}, []
-    for k in range(args.scenes):
-        _clear_caches()
-        t = time.perf_counter()
-        spec = sample_scene(preset, job.sampling(), assets, k)
-        samp_s.append(time.perf_counter() - t)
-        _clear_caches()
-        t = time.perf_counter()
-        shapes = [assets.occluder_shape(o) for o in spec["occluders"]]
-        gen_s.append(time.perf_counter() - t)
-        for o, s in zip(spec["occluders"], shapes):
-            tris.setdefault(o["kind"], []).append(len(s.mesh.faces))
-        tris.setdefault("total", []).append(sum(len(s.mesh.faces) for s in shapes))
-        fruit.append(len(spec["fruits"]))
-    rows = [{"what": "tree gen s/scene", **{k: f"{v:.3f}" for k, v in spread(gen_s).items() if k != "runs"}},
-            {"what": "sample s/scene", **{k: f"{v:.3f}" for k, v in spread(samp_s).items() if k != "runs"}},
-            {"what": "fruit/scene", **{k: f"{v:.0f}" for k, v in spread(fruit).items() if k != "runs"}}]
-    for kind, v in tris.items():
-        per_tree = [x for x in v]
-        rows.append({"what": f"triangles {kind}", **{k: f"{x:.0f}" for k, x in spread(per_tree).items() if k != "runs"}})
+    gen_runs, samp_runs, tris, fruit = [], [], {}, []
+    for r in range(args.runs):
+        gen_s, samp_s = [], []
+        for k in range(args.scenes):
+            _clear_caches()
+            t = time.process_time()
+            spec = sample_scene(job.preset, job.sampling(), assets, k)
+            samp_s.append(time.process_time() - t)
+            _clear_caches()
+            t = time.process_time()
+            shapes = [assets.occluder_shape(o) for o in spec["occluders"]]
+            gen_s.append(time.process_time() - t)
+            if r == 0:
+                for o, s in zip(spec["occluders"], shapes):
+                    tris.setdefault(o["kind"], []).append(len(s.mesh.faces))
+                tris.setdefault("total", []).append(sum(len(s.mesh.faces) for s in shapes))
+                fruit.append(len(spec["fruits"]))
+        samp_runs.append(sum(samp_s) / len(samp_s))
+        gen_runs.append(sum(gen_s) / len(gen_s))
+    rows = [_row("sample CPU s/scene (over runs)", samp_runs), _row("tree gen CPU s/scene (over runs)", gen_runs),
+            _row("fruit/scene (over scenes)", fruit, ".0f")]
+    rows += [_row(f"triangles {kind} (over occluders x scenes)", v, ".0f") for kind, v in tris.items()]
     return rows
+
+
+def build(args, tmp: Path) -> list[dict]:
+    out = subprocess.run([sys.executable, "-c", BUILD, str(_job(tmp, args)), str(args.scenes), str(args.runs)],
+                         cwd=REPO, capture_output=True, text=True, check=True)
+    doc = json.loads(next(x for x in out.stdout.splitlines() if x.startswith("BENCH_JSON "))[11:])
+    return [_row("Cycles scene build CPU s/scene (over runs)", doc["runs"]),
+            {"what": "build process peak RSS MB", "runs": 1, "min": f"{doc['peak_rss_mb']:.0f}"}]
 
 
 def cycles(args, tmp: Path) -> list[dict]:
     rows = []
     for preset in ("volume", "orchard"):
-        p = tmp / f"{preset}.toml"
-        p.write_text(JOB.format(preset=preset, scenes=args.scenes, views=args.views, repo=REPO, out=tmp / preset,
-                                width=args.width, height=args.height, samples=args.samples))
+        p = _job(tmp, args, preset, args.views, args.width, args.height, args.samples)
         t = time.perf_counter()
         out = subprocess.run([sys.executable, "-c", RUN, str(p)], cwd=REPO, capture_output=True, text=True, check=True)
         wall = time.perf_counter() - t
@@ -122,7 +163,9 @@ def cycles(args, tmp: Path) -> list[dict]:
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--scenes", type=int, default=5)
+    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--runs", type=int, default=3, help="sampling / build: timed runs over the scenes")
+    ap.add_argument("--build", action="store_true", help="time Cycles' scene build (bpy) instead of sampling")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--cycles", action="store_true")
     ap.add_argument("--width", type=int, default=320)
@@ -132,6 +175,8 @@ def main():
     with tempfile.TemporaryDirectory() as d:
         if args.cycles:
             report(f"orchard_cycles_{args.width}x{args.height}", cycles(args, Path(d)), vars(args))
+        elif args.build:
+            report("orchard_build", build(args, Path(d)), vars(args))
         else:
             report("orchard_sampling", sampling(args, Path(d)), vars(args))
 
