@@ -8,13 +8,17 @@ does not change the validator's work). Every measurement runs in a fresh process
   table says "not permitted" where it is refused and the run is then skipped);
 * warm: the run before (the last cold one) has read the dataset into the cache.
 
-Prints runs / min / median / max of images/s per configuration and writes bench/results/validate.json.
+Prints runs / min / median / max of images/s per configuration — wall clock (``images / seconds`` inside
+the call) and CPU (``images / CPU seconds`` of the process and its workers, user + system: less sensitive
+to other jobs on a shared machine) — with the load average before the runs, and writes
+bench/results/validate.json.
 Run: .venv/bin/python bench/validate.py [--images 1000] [--repeats 3] [--keep DIR]
 (``--keep DIR`` renders into DIR once and reuses it on later calls.)
 """
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -32,17 +36,21 @@ import json, resource, sys, time
 from hwangmod.validate import validate_dataset
 from hwangmod.stats import dataset_stats
 root, what, workers = sys.argv[1], sys.argv[2], int(sys.argv[3])
-t = time.perf_counter()
+def cpu():
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+c0, t = cpu(), time.perf_counter()
 if what == "validate":
     r = validate_dataset(root, workers=workers)
     n, bad = r.images_checked, [str(f) for f in r.findings[:5]]
 else:
     s = dataset_stats(root)
     n, bad = sum(v["images"] for v in s.values()), []
-dt = time.perf_counter() - t
+dt, dc = time.perf_counter() - t, cpu() - c0
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-print(json.dumps({"images": n, "seconds": dt, "findings": bad, "rss_mb": rss, "child_rss_mb": kids}))
+print(json.dumps({"images": n, "seconds": dt, "cpu_seconds": dc, "findings": bad, "rss_mb": rss,
+                  "child_rss_mb": kids}))
 """
 
 
@@ -95,6 +103,7 @@ if __name__ == "__main__":
     ap.add_argument("--images", type=int, default=1000)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--keep", type=Path, help="render into (and reuse) this folder")
+    ap.add_argument("--only", choices=("validate", "stats"), help="run only this command's configurations")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -105,23 +114,27 @@ if __name__ == "__main__":
         inst = (per["1"]["instances"] + per["2"]["instances"]) / a.images
         can_drop = drop_caches()
         for what, workers in [("validate", 1), ("validate", 2), ("stats", 1)]:
+            if a.only and what != a.only:
+                continue
             # cold runs first (the cache dropped before each), then warm ones (the run before has read
             # every file; without root the first warm run is preceded by an unmeasured one)
             if not can_drop:
                 run(root, what, workers)
             for cache in ("cold", "warm") if can_drop else ("warm",):
-                rates, rss = [], 0.0
+                rates, cpu_rates, rss, load = [], [], 0.0, os.getloadavg()[0]
                 for _ in range(a.repeats):
                     if cache == "cold":
                         drop_caches()
                     m = run(root, what, workers)
                     assert not m["findings"], m
                     rates.append(m["images"] / m["seconds"])
+                    cpu_rates.append(m["images"] / m["cpu_seconds"])
                     rss = max(rss, m["rss_mb"], m["child_rss_mb"])
                 rows.append({"command": f"{what} --workers {workers}" if what == "validate" else what,
                              "cache": cache, "dataset": f"{a.images} distinct images, 640x480, {inst:.1f} inst/img",
                              "runs": len(rates), "min": min(rates), "median": statistics.median(rates),
-                             "max": max(rates), "peak_rss_mb": rss})
+                             "max": max(rates), "cpu_min": min(cpu_rates), "cpu_median": statistics.median(cpu_rates),
+                             "cpu_max": max(cpu_rates), "load_avg": load, "peak_rss_mb": rss})
         if not can_drop:
             print("cold cache: not permitted (echo 3 > /proc/sys/vm/drop_caches refused)")
     report("validate", rows)

@@ -59,3 +59,32 @@ def test_a_wrong_writer_projection_is_flagged(tmp_path, writer_projection_shifte
     rep = validate_dataset(tmp_path / "out-shift")  # still patched: a bug in the writer looks like this
     msgs = [f.message for f in rep.findings if f.severity == "error"]
     assert any("differs from the model re-rasterised at the GT pose" in m for m in msgs), msgs
+
+
+def test_fast_png_decoding_equals_opencv(tmp_path):
+    """validate/files.py decode_gray_png (the validator's fast mask reader) gives OpenCV's pixels for the
+    PNGs it accepts (hwangmod's masks: filter 0; 16-bit with Up rows) and declines every other PNG and
+    every damaged one, which then go to OpenCV and its diagnosis."""
+    import cv2
+
+    from hwangmod.bop import images
+    from hwangmod.validate.files import decode_gray_png
+
+    rng = np.random.default_rng(0)
+    mask = np.zeros((48, 64), bool)
+    mask[10:30, 5:40] = rng.random((20, 35)) > 0.3
+    ours = images.encode_png_gray(mask.view(np.uint8) * np.uint8(255))
+    got = decode_gray_png(ours)
+    assert got is not None and got.dtype == np.uint8
+    assert np.array_equal(got, cv2.imdecode(np.frombuffer(ours, np.uint8), cv2.IMREAD_UNCHANGED))
+    depth = rng.integers(0, 65535, (48, 64)).astype(np.uint16)
+    for flags in ([cv2.IMWRITE_PNG_COMPRESSION, 3], [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]):
+        ok, enc = cv2.imencode(".png", depth, flags)
+        d = decode_gray_png(enc.tobytes())  # None where libpng chose filters other than None / Up
+        assert d is None or (d.dtype == np.uint16 and np.array_equal(d, depth))
+    ok, rgb = cv2.imencode(".png", np.dstack([mask.view(np.uint8) * 255] * 3))
+    assert decode_gray_png(rgb.tobytes()) is None  # 3 channels: not this reader's
+    bad = bytearray(ours)
+    bad[len(bad) // 2] ^= 0xFF  # a flipped byte inside IDAT: the CRC (or zlib) says no
+    assert decode_gray_png(bytes(bad)) is None
+    assert decode_gray_png(ours[:-12]) is None  # no IEND

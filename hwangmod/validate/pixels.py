@@ -16,6 +16,7 @@ from hwangmod.core import boxes
 from hwangmod.core.errors import FormatError
 from hwangmod.validate import amodal
 from hwangmod.validate.context import ImageContext, Instance, SceneContext
+from hwangmod.validate.files import decode_gray_png
 from hwangmod.validate.report import Sink
 from hwangmod.validate.spans import project, to_camera
 
@@ -34,11 +35,13 @@ def _crop(a: np.ndarray, box) -> np.ndarray:
 def load_mask_u8(path: Path, sink: Sink, size) -> np.ndarray | None:
     """An 8-bit single-channel PNG of ``size`` (W, H), or None after reporting why not."""
     try:
-        raw = np.frombuffer(path.read_bytes(), np.uint8)
+        data = path.read_bytes()
     except OSError:
         sink.file_error(path, "mask file is missing")
         return None
-    im = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    im = decode_gray_png(data) if data else None  # hwangmod's own masks, the fast way
+    if im is None and data:  # any other PNG (and the diagnosis of a broken one)
+        im = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     if im is None:
         sink.file_error(path, "not a readable PNG (truncated or wrong format)")
         return None
