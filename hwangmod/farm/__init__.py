@@ -5,7 +5,7 @@ Owns: ``jobs/*.toml`` parsing and validation (job.py), shard selection incl. arr
 variables (shards.py), the loop over a job's scenes and split finalisation (runner.py), one scene's
 pipeline — sample, render, depth noise, effects, annotate, write into a temporary folder renamed into
 place (pipeline.py), the book-keeping under ``<out>/.hwangmod/`` — made_with, claims, progress markers,
-done / failed records, complete scenes, the finalize record (bookkeeping.py), the local-process and Dask
+done / failed records, complete scenes, the job record (bookkeeping.py), the local-process and Dask
 executors (executors.py, the only module that imports ``dask``), ``hwangmod jobs status`` (status.py),
 ``hwangmod merge`` (merge.py, finalised datasets and shard folders) and their commands (cli.py).
 ``JobSpec.classes()``, ``assets()`` and ``job_toml()`` are what callers need from a job.

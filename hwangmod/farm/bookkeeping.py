@@ -24,11 +24,11 @@
   where it died (the next run on that host removes markers of dead processes); a normal end removes it.
 * done / failed records — ``done/<k>.json`` (timings, host, pid, shard: ``hwangmod jobs status``) and
   ``failed/<k>.txt`` (the error line of a scene that raised).
-* the finalize record — ``finalize.json``: what rebuilding the split's shared files needs (image size, K,
+* the job record — ``job.json``: what rebuilding the split's shared files needs (image size, K,
   depth scale, the models folders, the classes, min_visib_fract), so ``hwangmod merge`` can finalise a
-  shard folder that was never finalised (:func:`write_finalize_record`, :func:`read_finalize_record`).
+  shard folder that was never finalised (:func:`write_job_record`, :func:`read_job_record`).
 
-Progress markers, done/failed records, claims and the finalize record all live in
+Progress markers, done/failed records, claims and the job record all live in
 ``<out>/.hwangmod/<split>/``, never inside scene folders, so they cannot break determinism.
 """
 
@@ -56,7 +56,7 @@ STATE_DIR = ".hwangmod"
 CLAIMS_DIR = "claims"
 RUNNING_DIR = "running"
 TMP_PREFIX = ".tmp-"
-FINALIZE_RECORD = "finalize.json"
+JOB_RECORD = "job.json"
 CLAIM_STALE_S = 3600.0  # a claim from another host not refreshed for this long is taken over
 # the distributions whose version can change a dataset's bytes (bpy carries Cycles and OIDN)
 BYTE_PACKAGES = ("numpy", "scipy", "trimesh", "opencv-contrib-python-headless", "pymeshlab", "fast-simplification",
@@ -195,7 +195,7 @@ def failures(root, split: str) -> dict[int, str]:
     return {int(p.stem): p.read_text().strip() for p in sorted(d.glob("*.txt"))} if d.is_dir() else {}
 
 
-# ------------------------------------------------------------------ the finalize record
+# ------------------------------------------------------------------ the job record
 def finalize_inputs(spec) -> dict:
     """The keyword arguments of :func:`hwangmod.bop.writer.finalize_split` for a job, beside root and split:
     image size, K, depth scale, the models folders, the class map and min_visib_fract."""
@@ -206,25 +206,25 @@ def finalize_inputs(spec) -> dict:
             "min_visib_fract": spec.annotate["min_visib_fract"]}
 
 
-def write_finalize_record(spec) -> None:
-    """``finalize.json`` of the job's split (JSON of :func:`finalize_inputs`, plus the job file's path)."""
+def write_job_record(spec) -> None:
+    """``job.json`` of the job's split (JSON of :func:`finalize_inputs`, plus the job file's path)."""
     f = finalize_inputs(spec)
     rec = {**f, "obj_ids": f["obj_ids"].to_json(), "K": [[float(x) for x in row] for row in f["K"]],
            "job": str(spec.path)}
-    p = state_dir(spec.out, spec.job["split"]) / FINALIZE_RECORD
+    p = state_dir(spec.out, spec.job["split"]) / JOB_RECORD
     p.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(p, json.dumps(rec, sort_keys=True))
 
 
-def read_finalize_record(root, split: str) -> dict | None:
-    """The finalize record of a split as :func:`finalize_inputs` gives it (a ClassMap, a K array) plus
+def read_job_record(root, split: str) -> dict | None:
+    """The job record of a split as :func:`finalize_inputs` gives it (a ClassMap, a K array) plus
     ``job``; None when absent or unreadable."""
     import numpy as np
 
     from hwangmod.core.classes import parse_classes
 
     try:
-        rec = json.loads((state_dir(root, split) / FINALIZE_RECORD).read_text())
+        rec = json.loads((state_dir(root, split) / JOB_RECORD).read_text())
         return {**rec, "obj_ids": parse_classes(rec["obj_ids"]), "K": np.asarray(rec["K"], float)}
     except (OSError, ValueError, KeyError, TypeError):
         return None

@@ -1,8 +1,8 @@
 """``hwangmod merge OUT DIR...``: merge BOP datasets rendered into separate folders into one.
 
 A source is a finalised dataset (camera file, models/ with models_info) or a folder that ``hwangmod
-render`` wrote and never finalised — a shard rendered with its own ``--out`` — whose finalize record
-(:func:`hwangmod.farm.bookkeeping.read_finalize_record`: image size, K, depth scale, models folders,
+render`` wrote and never finalised — a shard rendered with its own ``--out`` — whose job record
+(:func:`hwangmod.farm.bookkeeping.read_job_record`: image size, K, depth scale, models folders,
 classes) says how; its shared files are then built from that record into a staging folder first, as
 ``render --finalize`` would, so every source is compared the same way.
 
@@ -30,7 +30,7 @@ from hwangmod.bop.dataset import dataset_classes, read_min_visib_fract, require_
 from hwangmod.bop.writer import finalize_split, write_split_files
 from hwangmod.core.atomic import copy_atomic, temp_path
 from hwangmod.core.errors import HwangmodError
-from hwangmod.farm.bookkeeping import read_finalize_record, scene_made_with, versions_differ
+from hwangmod.farm.bookkeeping import read_job_record, scene_made_with, versions_differ
 
 
 def _finalised(root: Path) -> bool:
@@ -39,14 +39,14 @@ def _finalised(root: Path) -> bool:
 
 
 def _records(root: Path) -> dict[str, dict]:
-    """{split: finalize record} of a render folder's splits that have one."""
+    """{split: job record} of a render folder's splits that have one."""
     dl = layout.DatasetLayout(root)
-    return {sp: r for sp in dl.splits() if (r := read_finalize_record(root, sp)) is not None}
+    return {sp: r for sp in dl.splits() if (r := read_job_record(root, sp)) is not None}
 
 
 def _stage_shared(root: Path, records: dict[str, dict], staging: Path) -> Path:
     """Build an un-finalised render folder's shared files (camera file, models, classes) from its
-    finalize record into ``staging`` (as ``render --finalize`` would) -> ``staging``; one line naming
+    job record into ``staging`` (as ``render --finalize`` would) -> ``staging``; one line naming
     the folder and what to run where the record is missing or its models folder is gone."""
     dl = layout.DatasetLayout(root)
     need = f"{dl.camera.name} and {dl.models_info().relative_to(root)}"
@@ -104,7 +104,7 @@ def _copy_scene(src: Path, dst: Path, link: bool) -> None:
 
 
 def _min_visib_fract(dl: layout.DatasetLayout, split: str, seen: dict[str, float], record: dict | None) -> None:
-    """Record a source split's min_visib_fract in ``seen`` (from its summary, else its finalize record);
+    """Record a source split's min_visib_fract in ``seen`` (from its summary, else its job record);
     refuse one that differs from earlier sources'."""
     v = read_min_visib_fract(dl, split)
     if v is None and record is not None:
@@ -138,7 +138,7 @@ def merge(out, sources, link: bool = False) -> dict:
     for s in sources:
         dl = layout.DatasetLayout(s)
         for split in dl.splits():
-            _min_visib_fract(dl, split, min_vf, None if _finalised(s) else read_finalize_record(s, split))
+            _min_visib_fract(dl, split, min_vf, None if _finalised(s) else read_job_record(s, split))
             (out / split).mkdir(exist_ok=True)
             for sid in dl.scene_ids(split):
                 new = sid if keep else counts.get(split, 0)

@@ -2,7 +2,7 @@
 
 Each scene goes through :func:`hwangmod.farm.pipeline.render_scene` (sample -> build -> render views ->
 depth noise, camera effects -> annotate -> write -> rename); what a run leaves beside the dataset (progress
-markers, done / failed records, claims, the finalize record, which scenes are complete) is
+markers, done / failed records, claims, the job record, which scenes are complete) is
 :mod:`hwangmod.farm.bookkeeping`'s, shared with ``hwangmod jobs status``; the engine comes from
 :func:`hwangmod.render.create_engine` (:class:`hwangmod.scene.spec.Engine`).
 
@@ -113,7 +113,7 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
     clock = StageClock(summ.stages, summ.stages_cpu)
     t_start = time.perf_counter()
     if todo:
-        bk.write_finalize_record(spec)  # what merge needs to finalise this folder's scenes elsewhere
+        bk.write_job_record(spec)  # what merge needs to finalise this folder's scenes elsewhere
         engine = renderer if renderer is not None else create_engine(spec.render)
         bar = _progress(len(todo) * j["views"], progress)
         marker = bk.ProgressMarker(root, split)
