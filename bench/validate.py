@@ -104,6 +104,7 @@ if __name__ == "__main__":
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--keep", type=Path, help="render into (and reuse) this folder")
     ap.add_argument("--only", choices=("validate", "stats"), help="run only this command's configurations")
+    ap.add_argument("--warm-only", action="store_true", help="skip the cold-cache runs (no drop_caches)")
     a = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -112,7 +113,7 @@ if __name__ == "__main__":
         root = build(d, a.images)
         per = json.loads((root / SPLIT / "valid_poses_summary.json").read_text())
         inst = (per["1"]["instances"] + per["2"]["instances"]) / a.images
-        can_drop = drop_caches()
+        can_drop = not a.warm_only and drop_caches()
         for what, workers in [("validate", 1), ("validate", 2), ("stats", 1)]:
             if a.only and what != a.only:
                 continue
@@ -135,6 +136,6 @@ if __name__ == "__main__":
                              "runs": len(rates), "min": min(rates), "median": statistics.median(rates),
                              "max": max(rates), "cpu_min": min(cpu_rates), "cpu_median": statistics.median(cpu_rates),
                              "cpu_max": max(cpu_rates), "load_avg": load, "peak_rss_mb": rss})
-        if not can_drop:
+        if not can_drop and not a.warm_only:
             print("cold cache: not permitted (echo 3 > /proc/sys/vm/drop_caches refused)")
     report("validate", rows)

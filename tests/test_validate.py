@@ -433,12 +433,18 @@ def _posed_models(seed, n=6):
     return out
 
 
-def test_span_rasteriser_equals_the_project_rasteriser():
-    """validate/spans.py (the validator's oracle) against hwangmod.core.raster, pixel for pixel, with and without
-    back-face culling; and a box cut through the mesh (the canvas border) on both."""
+@pytest.mark.parametrize("kernel", ["spans", "zbuffer"])
+def test_span_rasteriser_equals_the_project_rasteriser(kernel):
+    """validate/spans.py (the validator's numpy oracle) and validate/zbuffer.py (its C twin) against
+    hwangmod.core.raster, pixel for pixel, with and without back-face culling; and a box cut through the
+    mesh (the canvas border) on each."""
     from hwangmod.core.raster import rasterize
-    from hwangmod.validate.spans import orientation, raster_box
+    from hwangmod.validate import spans, zbuffer
+    from hwangmod.validate.spans import orientation
 
+    raster_box = {"spans": spans.raster_box, "zbuffer": zbuffer.raster_box}[kernel]
+    if kernel == "zbuffer" and zbuffer.load() is None:
+        pytest.skip(zbuffer.status())
     for uv, z, f, w, h, vc, Kb, m in _posed_models(5):
         ref, _ = rasterize(Kb, w, h, [(vc, f)])
         o = orientation(m.vertices, f)
@@ -452,16 +458,28 @@ def test_span_rasteriser_equals_the_project_rasteriser():
         assert np.array_equal(cut > 0, ref_cut > 0) and (cut > 0).any()
 
 
+def test_zbuffer_falls_back_to_spans_without_a_compiler(monkeypatch):
+    """No C compiler: the same pixels from the numpy spans, and status() says why."""
+    from hwangmod.validate import spans, zbuffer
+
+    monkeypatch.setattr(zbuffer, "_STATE", {})
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    assert zbuffer.load() is None and "no C kernel" in zbuffer.status()
+    uv, z, f, w, h = _posed_models(2, n=1)[0][:5]
+    assert np.array_equal(zbuffer.raster_box(uv, z, f, w, h, cull=1), spans.raster_box(uv, z, f, w, h, cull=1))
+
+
 def test_span_rasteriser_against_geometry():
     """A square of side 41 px facing the camera covers exactly the 41 x 41 pixel centres of its closed box,
-    at its planar depth; an open or inconsistently wound mesh is not culled."""
+    at its planar depth (both validator rasterisers); an open or inconsistently wound mesh is not culled."""
+    from hwangmod.validate import zbuffer
     from hwangmod.validate.spans import orientation, raster_box
 
     uv = np.array([[2.0, 3.0], [42.0, 3.0], [42.0, 43.0], [2.0, 43.0]])
     z = np.full(4, 500.0)
     f = np.array([[0, 1, 2], [0, 2, 3]])
-    d = raster_box(uv, z, f, 50, 50)
-    assert (d > 0).sum() == 41 * 41 and np.all(d[3:44, 2:43] == 500.0)
+    for d in (raster_box(uv, z, f, 50, 50), zbuffer.raster_box(uv, z, f, 50, 50)):
+        assert (d > 0).sum() == 41 * 41 and np.all(d[3:44, 2:43] == 500.0)
     assert orientation(np.c_[uv, z], f) == 0  # open
     tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1.0]])
     tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])

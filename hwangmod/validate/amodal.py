@@ -2,10 +2,11 @@
 
 For each instance the model is rasterised once on the BOP toolkit's 3W x 3H canvas (image pixel (0, 0)
 is canvas pixel (W, H)), but only over the projected box of the model plus a 2 px margin, clipped to the
-canvas. The rasteriser is the validator's own scanline one (:mod:`hwangmod.validate.spans`): the
-convention of :mod:`hwangmod.core.raster` (OpenCV pixel centres; the test suite checks that both agree pixel
-for pixel), an independent computation of what the writer produced with it, and fast enough for every
-image (the barycentric rasteriser costs ~10 ms per 640x480 fruit). That one raster (silhouette and
+canvas. The rasteriser is the validator's own (:mod:`hwangmod.validate.zbuffer`, in C, with the scanline
+one of :mod:`hwangmod.validate.spans` as its twin and fallback) and so is its camera (``spans.project``):
+the convention of :mod:`hwangmod.core.raster` (OpenCV pixel centres; the test suite checks that all three
+agree pixel for pixel), an independent computation of what the writer produced with it, and fast enough
+for every image (the writer's barycentric rasteriser costs ~10 ms per 640x480 fruit). That one raster (silhouette and
 planar depth, mm) feeds every rule here; the box is derived here, from the projected vertices.
 
 Rules and their tolerances (all measured on clean data of every preset: volume, canopy, single, sequences,
@@ -47,7 +48,8 @@ import cv2
 import numpy as np
 
 from hwangmod.validate.context import ImageContext, Instance, ModelData
-from hwangmod.validate.spans import project, raster_box, to_camera
+from hwangmod.validate.spans import project, to_camera
+from hwangmod.validate.zbuffer import raster_box
 
 NEAR_MM = 1e-6  # camera-frame z a vertex must exceed (the rasteriser's ``near``)
 MARGIN_PX = 2  # raster box margin beyond the projected vertices: room for the 1 px dilation
