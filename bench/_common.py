@@ -7,6 +7,7 @@ import os
 import platform
 import resource
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -60,3 +61,21 @@ def report(name: str, rows: list[dict], meta: dict | None = None) -> None:
 
 def _fmt(v) -> str:
     return f"{v:.3g}" if isinstance(v, float) else str(v)
+
+
+def run_measured(cmd, cwd=None, env=None) -> dict:
+    """Run ``cmd`` to completion, measured from outside: {"rc", "stdout", "stderr", "wall_s", "cpu_s" (user +
+    system seconds of the process and the children it waited for, from wait4: robust to a shared machine's
+    load), "peak_rss_mb" (its largest resident set, MiB)}."""
+    import subprocess
+
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t = time.perf_counter()
+        p = subprocess.Popen([str(c) for c in cmd], cwd=cwd, env=env, stdout=out, stderr=err, text=True)
+        _, status, ru = os.wait4(p.pid, 0)
+        wall = time.perf_counter() - t
+        p.returncode = os.waitstatus_to_exitcode(status)
+        out.seek(0)
+        err.seek(0)
+        return {"rc": p.returncode, "stdout": out.read(), "stderr": err.read(), "wall_s": wall,
+                "cpu_s": ru.ru_utime + ru.ru_stime, "peak_rss_mb": ru.ru_maxrss / 1024.0}
