@@ -10,7 +10,9 @@ scenes, min / median / max over the runs; fruit and triangle counts are min / me
 
 Scene build (``--build``, bpy): one fresh process samples the same scenes, then times
 ``BlenderRenderer.build(spec, assets)`` (Blender meshes, materials, world, camera; no render) per scene in
-CPU seconds, ``--runs`` runs, and reports the process's peak resident memory.
+CPU seconds, ``--runs`` runs, then each scene's first render at ``--width`` x ``--height`` with 1 spp
+(Cycles' BVH build dominates it), and reports the process's peak resident memory. ``--instanced`` sets
+``[tree] leaf_instances = true``, ``--leaf-density`` overrides ``[tree] leaf_density``.
 
 Cycles (``--cycles``): one fresh process per preset runs ``render_job`` on ``--scenes`` scenes x ``--views``
 views at ``--width`` x ``--height``, ``--samples`` spp (adaptive sampling off, no denoiser, 4 bounces),
@@ -79,14 +81,21 @@ j = job.job
 assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
 specs = [sample_scene(job.preset, job.sampling(), assets, k) for k in range(int(sys.argv[2]))]
 eng = create_engine(job.render)
-runs = []
-for _ in range(int(sys.argv[3])):
+runs, render = [], []
+for r in range(int(sys.argv[3])):
     t = time.process_time()
     for s in specs:
         eng.build(s, assets)
     runs.append((time.process_time() - t) / len(specs))
+for s in specs:  # the first render of a built scene: Cycles' BVH build + the samples
+    eng.build(s, assets)
+    t = time.process_time()
+    eng.render_view(s["views"][0])
+    render.append(time.process_time() - t)
 eng.close()
-print("BENCH_JSON " + json.dumps({"runs": runs, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+leaves = sum(len(assets.occluder_shape(o).mesh.faces) for s in specs for o in s["occluders"] if o["kind"].endswith("_leaves"))
+print("BENCH_JSON " + json.dumps({"runs": runs, "render": render, "leaf_tris_per_scene": leaves / len(specs),
+                                  "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
@@ -94,6 +103,15 @@ def _job(tmp: Path, args, preset="orchard", views=2, width=640, height=480, samp
     p = tmp / f"{preset}.toml"
     p.write_text(JOB.format(preset=preset, scenes=args.scenes, views=views, repo=REPO, out=tmp / preset,
                             width=width, height=height, samples=samples))
+    if preset == "orchard" and (args.leaf_density or args.instanced):  # a variant of the preset
+        text = (REPO / "scenes" / "orchard.toml").read_text()
+        if args.leaf_density:
+            line = next(x for x in text.splitlines() if x.startswith("leaf_density ="))
+            text = text.replace(line, f"leaf_density = {args.leaf_density}")
+        if args.instanced:
+            text = text.replace("[tree]\n", "[tree]\nleaf_instances = true\n")
+        (tmp / "orchard_variant.toml").write_text(text)
+        p.write_text(p.read_text().replace(f"{REPO}/scenes/orchard.toml", str(tmp / "orchard_variant.toml")))
     return p
 
 
@@ -135,11 +153,14 @@ def sampling(args, tmp: Path) -> list[dict]:
 
 
 def build(args, tmp: Path) -> list[dict]:
-    out = subprocess.run([sys.executable, "-c", BUILD, str(_job(tmp, args)), str(args.scenes), str(args.runs)],
+    job = _job(tmp, args, width=args.width, height=args.height)
+    out = subprocess.run([sys.executable, "-c", BUILD, str(job), str(args.scenes), str(args.runs)],
                          cwd=REPO, capture_output=True, text=True, check=True)
     doc = json.loads(next(x for x in out.stdout.splitlines() if x.startswith("BENCH_JSON "))[11:])
     return [_row("Cycles scene build CPU s/scene (over runs)", doc["runs"]),
-            {"what": "build process peak RSS MB", "runs": 1, "min": f"{doc['peak_rss_mb']:.0f}"}]
+            _row(f"first render CPU s (BVH + 1 spp, {args.width}x{args.height}; over scenes)", doc["render"]),
+            {"what": "leaf triangles per scene", "runs": 1, "min": f"{doc['leaf_tris_per_scene']:.0f}"},
+            {"what": "process peak RSS MB", "runs": 1, "min": f"{doc['peak_rss_mb']:.0f}"}]
 
 
 def cycles(args, tmp: Path) -> list[dict]:
@@ -166,6 +187,8 @@ def main():
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--runs", type=int, default=3, help="sampling / build: timed runs over the scenes")
     ap.add_argument("--build", action="store_true", help="time Cycles' scene build (bpy) instead of sampling")
+    ap.add_argument("--instanced", action="store_true", help="the preset with [tree] leaf_instances = true")
+    ap.add_argument("--leaf-density", type=float, default=0.0, help="override [tree] leaf_density")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--cycles", action="store_true")
     ap.add_argument("--width", type=int, default=320)
@@ -176,7 +199,8 @@ def main():
         if args.cycles:
             report(f"orchard_cycles_{args.width}x{args.height}", cycles(args, Path(d)), vars(args))
         elif args.build:
-            report("orchard_build", build(args, Path(d)), vars(args))
+            name = "orchard_build" + ("_instanced" if args.instanced else "") + (f"_ld{args.leaf_density:g}" if args.leaf_density else "")
+            report(name, build(args, Path(d)), vars(args))
         else:
             report("orchard_sampling", sampling(args, Path(d)), vars(args))
 

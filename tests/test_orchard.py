@@ -171,10 +171,15 @@ def test_views_and_label_ids(orchard):
         assert np.array_equal(assets.occluder_shape(o).mesh.vertices, assets.occluder_shape(p).mesh.vertices)
 
 
-def _orchard_job(tmp_path, engine, W=96, H=72):
+def _orchard_job(tmp_path, engine, W=96, H=72, instanced=False):
     extra = 'engine = "raster"' if engine == "raster" else "threads = 1\nfilter_width = 0.01"
-    return write_job(tmp_path, name=engine, scenes=1, views=1, width=W, height=H, samples=2, scene="orchard",
-                     extra=extra)
+    p = write_job(tmp_path, name=engine, scenes=1, views=1, width=W, height=H, samples=2, scene="orchard",
+                  extra=extra)
+    if instanced:  # the orchard preset with [tree] leaf_instances = true
+        preset = tmp_path / "orchard_instanced.toml"
+        preset.write_text((REPO / "scenes" / "orchard.toml").read_text().replace("[tree]\n", "[tree]\nleaf_instances = true\n"))
+        p.write_text(p.read_text().replace(str(REPO / "scenes" / "orchard.toml"), str(preset)))
+    return p
 
 
 def test_raster_orchard_job_validates(tmp_path, capsys):
@@ -185,9 +190,35 @@ def test_raster_orchard_job_validates(tmp_path, capsys):
     assert len(gt[0]) >= 1
 
 
+def test_instanced_leaves_are_the_merged_leaves():
+    """leaf_instances: the merged mesh every numpy consumer sees is exactly base + frame @ prototype per
+    leaf (drop_leaves applied), frames are scaled rotations, and the renderer's quaternions are scipy's."""
+    from scipy.spatial.transform import Rotation
+
+    from hwangmod.render.vegetation import _quaternions
+
+    g = _gen(leaf_instances=True, drop_leaves=[1, 4])
+    inst, col = tree.leaf_instances(g)
+    merged = tree.tree_parts(g)["leaves"]
+    v = inst.base[:, None] + np.einsum("lij,lvj->lvi", inst.frame, inst.protos[inst.which])
+    assert np.allclose(merged.vertices, v.reshape(-1, 3), atol=1e-9)
+    plain = tree.leaves(5, PARAMS)
+    assert len(inst.which) == len(plain.verts) - 2 and len(inst.protos) == tree.LEAF_PROTOTYPES
+    assert np.array_equal(col, np.delete(plain.colors, [1, 4], axis=0))  # same leaves, same colours
+    s = np.linalg.norm(inst.frame[:, :, 0], axis=1)
+    R = inst.frame / s[:, None, None]
+    assert np.allclose(np.einsum("lji,ljk->lik", R, R), np.eye(3), atol=1e-9) and (np.linalg.det(R) > 0).all()
+    q = _quaternions(R)
+    assert np.allclose(Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix(), R, atol=1e-9)
+    # the blades keep each leaf's length (tip distance from the petiole base)
+    assert np.allclose(np.linalg.norm(v[:, -1] - inst.base, axis=1),
+                       np.linalg.norm(np.delete(plain.verts, [1, 4], axis=0)[:, -1] - inst.base, axis=1), rtol=0.35)
+
+
 @cycles
-def test_cycles_orchard_labels_equal_raster(tmp_path):
-    pr, pc = _orchard_job(tmp_path, "raster"), _orchard_job(tmp_path, "cycles")
+@pytest.mark.parametrize("instanced", [False, True], ids=["merged", "instanced_leaves"])
+def test_cycles_orchard_labels_equal_raster(tmp_path, instanced):
+    pr, pc = _orchard_job(tmp_path, "raster", instanced=instanced), _orchard_job(tmp_path, "cycles", instanced=instanced)
     render_job(pr, progress=False)
     render_job(pc, progress=False)
     a, b = tmp_path / "out-cycles" / "train_pbr" / "000000", tmp_path / "out-raster" / "train_pbr" / "000000"
@@ -197,6 +228,27 @@ def test_cycles_orchard_labels_equal_raster(tmp_path):
         for x, y in zip(ia[im], ib[im]):
             assert x["px_count_all"] == y["px_count_all"] and abs(x["px_count_visib"] - y["px_count_visib"]) <= 3
     assert sum(y["px_count_visib"] for y in ib[0]) > 0
+
+
+@cycles
+def test_cycles_instanced_leaves_index_equals_raster(tmp_path):
+    """Cycles' object index of instanced leaves (prototype pass_index) is the raster engine's, pixel for pixel
+    but for a few edge pixels, and the tree's leaves are in view."""
+    from hwangmod.render import create_engine
+
+    idx = {}
+    for engine in ("raster", "cycles"):
+        job = load_job(_orchard_job(tmp_path, engine, instanced=True))
+        j = job.job
+        assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
+        spec = sample_scene(job.preset, job.sampling(), assets, 0)
+        assert spec["occluders"][1]["generator"]["leaf_instances"] is True
+        e = create_engine(job.render)
+        e.build(spec, assets)
+        idx[engine] = e.render_view(spec["views"][0])["index"]
+        e.close()
+    a, b = idx["raster"], idx["cycles"]
+    assert (a == b).mean() >= 0.995 and (b == OCCLUDER_ID0 + 1).sum() >= 50
 
 
 @pytest.mark.parametrize("key,value,match", [

@@ -182,6 +182,11 @@ class BlenderRenderer:
         leaf_mat, bark_mat = materials.leaf(bpy, "leaf"), materials.plain(bpy, "bark", 0.8)
         veg: dict = {}  # generated occluders (orchard): one material per kind
         for j, o in enumerate(spec["occluders"]):
+            if vegetation.instanced(o):  # a tree's leaves as instances of a few blade meshes
+                vegetation.leaf_instancer(bpy, f"{o['kind']}_{j:03d}", *assets.leaf_instances(o), OCCLUDER_ID0 + j,
+                                          vegetation.for_kind(bpy, o["kind"], veg, instanced=True),
+                                          _matrix(o["R"], o["t"], o["scale"]), self._mesh, M_PER_MM)
+                continue
             shape = assets.occluder_shape(o)
             me = self._mesh(f"{o['kind']}_{o['mesh']}", shape.mesh)
             mat = vegetation.for_kind(bpy, o["kind"], veg) or (leaf_mat if o["kind"] == "leaf" else bark_mat)

@@ -67,6 +67,13 @@ class SceneAssets:
         g = o.get("generator")
         return self.occluder(o["kind"], o["mesh"]) if g is None else generated_shape(g, o["mesh"])
 
+    def leaf_instances(self, o: dict):
+        """(:class:`hwangmod.scene.tree.LeafInstances`, colours (L, 3) uint8) of a tree-leaves occluder whose
+        generator has ``leaf_instances`` (mm, the occluder's frame): what :meth:`occluder_shape`'s mesh merges."""
+        from hwangmod.scene import tree
+
+        return tree.leaf_instances(o["generator"])
+
 
 def generated_mesh(gen: dict) -> MeshData:
     """The mesh of a generated occluder (mm, the occluder's own frame): a citrus tree part or the ground."""

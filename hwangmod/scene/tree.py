@@ -16,7 +16,9 @@ that), so twigs end near the crown surface: a dense, roughly spherical canopy.
 Leaves: nodes along twigs carry 1-3 leaves each; a leaf's petiole starts on the twig's surface (axis point +
 radius x a unit normal), then a winged petiole and an elliptic-lanceolate blade (V-folded, tip curled),
 :data:`LEAF_VERTS` vertices and :data:`LEAF_FACES` triangles, front (+Z of the leaf frame, roughly skywards)
-by winding.
+by winding. A generator with ``"leaf_instances": true`` shares :data:`LEAF_PROTOTYPES` blade shapes
+among all its leaves (each leaf keeps its frame, length and colour): the renderer instances them
+(:func:`leaf_instances`), every other consumer sees the same leaves merged into one mesh.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ BRANCH_ANGLE_DEG = (30.0, 65.0)
 LEAF_STATIONS = 8  # blade stations (3 vertices each) between the petiole and the tip
 LEAF_VERTS = 2 + 3 * LEAF_STATIONS + 1
 LEAF_FACES = 3 + 4 * (LEAF_STATIONS - 1) + 2
+LEAF_PROTOTYPES = 8  # instanced leaves (generator ``leaf_instances``): blade shapes shared by all leaves
 LEAF_ANGLE_DEG = (35.0, 70.0)  # leaf axis from the twig axis
 PETIOLE_HALF_WIDTH_MM = (0.8, 2.2)  # at the twig .. at the blade (the winged petiole)
 BARK_RGB = np.array([96, 82, 66])
@@ -193,14 +196,32 @@ def _twigs(rng, seeds, c, radii, first_index):
 
 
 @dataclass(frozen=True)
+class LeafInstances:
+    """Leaves as instances of a few prototype leaves: ``protos`` (P, LEAF_VERTS, 3) mm in the leaf frame (x
+    along the leaf, z its front), ``which`` (L,) each leaf's prototype, ``frame`` (L, 3, 3) whose columns are
+    the leaf's x, y, z axes (tree-local) times its uniform scale, ``base`` (L, 3) mm: a leaf's vertices are
+    ``base + frame @ protos[which]``."""
+
+    protos: np.ndarray
+    which: np.ndarray
+    frame: np.ndarray
+    base: np.ndarray
+
+    def take(self, keep) -> LeafInstances:
+        return LeafInstances(self.protos, self.which[keep], self.frame[keep], self.base[keep])
+
+
+@dataclass(frozen=True)
 class Leaves:
     """All leaves of a tree (before ``drop_leaves``): ``verts`` (L, LEAF_VERTS, 3) mm, ``base`` (L, 3) the
-    petiole's start, ``segment`` (L,) the twig segment it grows on, ``colors`` (L, 3) uint8."""
+    petiole's start, ``segment`` (L,) the twig segment it grows on, ``colors`` (L, 3) uint8; ``instances``
+    when the leaves are instances of :data:`LEAF_PROTOTYPES` prototypes (then ``verts`` are those instances)."""
 
     verts: np.ndarray
     base: np.ndarray
     segment: np.ndarray
     colors: np.ndarray
+    instances: LeafInstances | None = None
 
 
 def leaf_faces() -> np.ndarray:
@@ -238,13 +259,15 @@ def _leaf_local(rng, n: int, p: dict) -> np.ndarray:
     return v
 
 
-def leaves(seed: int, params: dict, lod: float = 1.0) -> Leaves:
-    """The tree's leaves (deterministic in seed, params, lod; independent of peduncles / drop_leaves)."""
-    return _leaves(int(seed), json.dumps(params, sort_keys=True), float(lod))
+def leaves(seed: int, params: dict, lod: float = 1.0, instanced: bool = False) -> Leaves:
+    """The tree's leaves (deterministic in seed, params, lod; independent of peduncles / drop_leaves).
+    ``instanced``: the same leaf frames, stations and colours, but every blade one of
+    :data:`LEAF_PROTOTYPES` prototype shapes scaled to the leaf's length (a renderer can instance them)."""
+    return _leaves(int(seed), json.dumps(params, sort_keys=True), float(lod), bool(instanced))
 
 
 @lru_cache(maxsize=12)
-def _leaves(seed: int, params_json: str, lod: float) -> Leaves:
+def _leaves(seed: int, params_json: str, lod: float, instanced: bool = False) -> Leaves:
     p = json.loads(params_json)
     sk = _skeleton(seed, params_json)
     rng = np.random.default_rng([seed, 7])
@@ -275,11 +298,18 @@ def _leaves(seed: int, params_json: str, lod: float) -> Leaves:
     z = _unit(z)
     y = exact.cross(z, x)
     local = _leaf_local(rng, m, p)
+    inst = None
+    if instanced:  # prototypes from their own generator; each leaf keeps its frame and its length
+        protos = _leaf_local(np.random.default_rng([seed, 13]), LEAF_PROTOTYPES, p)
+        which = np.arange(m) % LEAF_PROTOTYPES
+        scale = local[:, -1, 0] / protos[which, -1, 0]
+        inst = LeafInstances(protos, which, np.stack([x, y, z], axis=2) * scale[:, None, None], base)
+        local = protos[which] * scale[:, None, None]
     verts = base[:, None] + local[..., :1] * x[:, None] + local[..., 1:2] * y[:, None] + local[..., 2:] * z[:, None]
     young = rng.random(m) < 0.1
     col = np.where(young[:, None], YOUNG_LEAF_RGB, LEAF_RGB) * rng.uniform(0.8, 1.25, (m, 1))
     col = np.clip(col + rng.normal(0, 4, (m, 3)), 0, 255).astype(np.uint8)
-    return Leaves(verts, base, seg, col)
+    return Leaves(verts, base, seg, col, inst)
 
 
 # ---------------------------------------------------------------- meshes
@@ -343,10 +373,23 @@ def _tree_parts(gen_json: str) -> dict[str, MeshData]:
         cs.append(c)
         off += len(v)
     wood = MeshData(np.vstack(vs), np.vstack(fs), np.vstack(cs))
-    lv = leaves(gen["seed"], gen["params"], lod)
-    mask = np.ones(len(lv.verts), bool)
-    mask[np.asarray(gen.get("drop_leaves", []), int)] = False
+    lv = leaves(gen["seed"], gen["params"], lod, bool(gen.get("leaf_instances", False)))
+    mask = _kept_leaves(gen, len(lv.verts))
     v = lv.verts[mask]
     f = (leaf_faces()[None] + (LEAF_VERTS * np.arange(len(v)))[:, None, None]).reshape(-1, 3)
     c = np.repeat(lv.colors[mask], LEAF_VERTS, axis=0)
     return {"wood": wood, "leaves": MeshData(v.reshape(-1, 3), f, c)}
+
+
+def _kept_leaves(gen: dict, n: int) -> np.ndarray:
+    mask = np.ones(n, bool)
+    mask[np.asarray(gen.get("drop_leaves", []), int)] = False
+    return mask
+
+
+def leaf_instances(gen: dict) -> tuple[LeafInstances, np.ndarray]:
+    """(instances, colours (L, 3) uint8) of a tree generator with ``leaf_instances`` (mm, tree-local), the
+    ``drop_leaves`` removed: the leaves :func:`tree_parts` merges into its "leaves" mesh, as instances."""
+    lv = leaves(gen["seed"], gen["params"], float(gen.get("lod", 1.0)), True)
+    keep = _kept_leaves(gen, len(lv.verts))
+    return lv.instances.take(keep), lv.colors[keep]

@@ -57,6 +57,7 @@ TREE_SCHEMA = {
     "leaf_length_mm": F("range", [60.0, 110.0], _between(20.0, 250.0)),
     "leaf_width_ratio": F("range", [0.4, 0.5], _between(0.1, 1.0)),
     "petiole_mm": F("range", [10.0, 15.0], _between(2.0, 40.0)),
+    "leaf_instances": F(bool, False),  # leaves as instances of a few blade shapes (Cycles instances them)
 }
 
 ORCHARD_SCHEMA = {
@@ -101,8 +102,11 @@ def _crown_radius(params: dict) -> float:
 
 
 def _tree_gen(rng, t: dict, lod: float) -> dict:
-    return {"kind": "citrus_tree", "version": tree.TREE_VERSION, "seed": int(rng.integers(SEED_MAX)),
-            "params": tree_params(rng, t), "lod": float(lod), "peduncles": [], "drop_leaves": []}
+    g = {"kind": "citrus_tree", "version": tree.TREE_VERSION, "seed": int(rng.integers(SEED_MAX)),
+         "params": tree_params(rng, t), "lod": float(lod), "peduncles": [], "drop_leaves": []}
+    if t.get("leaf_instances"):  # absent otherwise: the generators (and bytes) of earlier datasets stay
+        g["leaf_instances"] = True
+    return g
 
 
 def _occluder(kind: str, gen: dict, part: str | None, R, t, label: str) -> dict:

@@ -139,7 +139,7 @@ def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]
 
 def leaves_touching_fruit(gen: dict, fruits, assets, margin: float = LEAF_FRUIT_MARGIN_MM) -> list[int]:
     """Indices of the tree's leaves whose vertices or face centres enter a fruit's hull grown by margin."""
-    lv = tree.leaves(gen["seed"], gen["params"], gen["lod"])
+    lv = tree.leaves(gen["seed"], gen["params"], gen["lod"], bool(gen.get("leaf_instances", False)))
     f = tree.leaf_faces()
     probes = np.concatenate([lv.verts, lv.verts[:, f].mean(2)], axis=1)  # (L, P, 3)
     reach = exact.norm(lv.verts - lv.base[:, None], axis=2).max(1)
