@@ -55,8 +55,9 @@ def _add_jobs(sub) -> None:
 
 
 def _add_merge(sub) -> None:
-    p = sub.add_parser("merge", help="merge datasets rendered into separate folders (finalised or not: shards "
-                       "rendered with --shard I/N --out DIR merge as they are)")
+    p = sub.add_parser("merge", help="merge datasets rendered into separate folders",
+                       description="Merge datasets rendered into separate folders, finalised or not: shards rendered "
+                       "with --shard I/N --out DIR merge as they are (docs/farm.md).")
     p.add_argument("out", help="the merged dataset folder (created)")
     p.add_argument("sources", nargs="+", metavar="DIR", help="dataset folders to merge, in order (shards of one job "
                    "keep their scene ids; others are renumbered in this order)")
