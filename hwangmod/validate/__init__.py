@@ -1,9 +1,10 @@
 """``hwangmod validate``: check any BOP dataset against every rule and list every finding.
 
 Owns the checks (docs/validate.md lists each with an example) and nothing else: file names, JSON
-loading and the format's rules come from :mod:`hwangmod.bop`; boxes and projection from
-:mod:`hwangmod.core.boxes` / :mod:`hwangmod.core.geometry`. May import hwangmod.bop, boxes, geometry, errors and
-(lazily, for model statistics) hwangmod.mesh.info; never render/, pose/ or farm/.
+loading and the format's rules come from :mod:`hwangmod.bop`; boxes from :mod:`hwangmod.core.boxes`. The
+camera and the rasteriser that re-derive the masks are the validator's own (spans, zbuffer), never the
+writer's. May import hwangmod.bop, boxes, geometry (rotation angles), errors and (lazily, for model
+statistics) hwangmod.mesh.info; never render/, pose/ or farm/.
 
 Modules, in check order:
 
@@ -13,6 +14,8 @@ Modules, in check order:
 * :mod:`~hwangmod.validate.scene_json` — JSON ids, camera and pose geometry, static world;
 * :mod:`~hwangmod.validate.files` — every implied file exists, no stray files, image files complete;
 * :mod:`~hwangmod.validate.pixels` — image sizes and types, masks, gt_info, projection, depth;
+* :mod:`~hwangmod.validate.amodal` — the re-raster rules, over :mod:`~hwangmod.validate.zbuffer` (C) or
+  :mod:`~hwangmod.validate.spans` (numpy; also the validator's camera);
 * :mod:`~hwangmod.validate.nomask` — gt_info against the models where a dataset ships no masks;
 * :mod:`~hwangmod.validate.coco` — scene_gt_coco against mask_visib;
 * :mod:`~hwangmod.validate.split` — valid poses, the split summary, test targets (rebuilt independently
