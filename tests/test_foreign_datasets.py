@@ -236,7 +236,7 @@ def test_export_coco_without_masks_gives_boxes_from_gt_info(fixtures, tmp_path, 
     lmo = fixtures[1]
     assert main(["export", "coco", str(lmo), str(tmp_path / "c")]) == 0
     err = capsys.readouterr().err
-    assert "1 of 1 scenes have no masks: their annotations carry boxes" in err
+    assert "the dataset has no masks (1 scenes): annotations carry boxes from scene_gt_info" in err
     doc = json.loads((tmp_path / "c/annotations/instances_test.json").read_text())
     infos = jsonio.load_scene_gt_info(lmo / "test/000002/scene_gt_info.json")
     want = {(im["im_id"], g): gi for im in doc["images"] for g, gi in enumerate(infos[im["im_id"]])
@@ -248,7 +248,7 @@ def test_export_coco_without_masks_gives_boxes_from_gt_info(fixtures, tmp_path, 
         x, y, w, h = want[k]["bbox_visib"]  # BOP w = x2 - x1; COCO's is one more
         assert a["bbox"] == [x, y, w + 1, h + 1] and a["area"] == want[k]["px_count_visib"]
         assert "segmentation" not in a
-    with pytest.raises(HwangmodError, match="--amodal needs the dataset's masks"):
+    with pytest.raises(HwangmodError, match="no mask/ folder: this export needs the dataset's masks"):
         from hwangmod.export.coco import export_coco
 
         export_coco(lmo, tmp_path / "c2", amodal=True)

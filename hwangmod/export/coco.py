@@ -21,7 +21,8 @@ MMDetection makes them ignore regions, COCOeval never counts them; ``flag`` writ
 A dataset without masks (another tool's, such as BOP's LM-O test images: no ``mask_visib/``) is exported
 with boxes only: each annotation's ``bbox`` and ``area`` come from scene_gt_info (``bbox_visib``,
 ``px_count_visib``) and it has no ``segmentation`` key (Detectron2 and MMDetection train boxes from such
-a file); one warning says how many scenes had no masks. ``amodal`` needs the masks.
+a file); one warning says so. ``amodal`` needs the masks, and a dataset where some selected scenes have
+masks and others none is refused as a broken copy (one line naming the first scene without them).
 ``amodal`` adds ``segmentation_amodal`` (RLE of the in-image amodal mask) and ``bbox_amodal`` (from
 ``bbox_obj``, may extend past the image); ``pose`` adds ``cam_R_m2c`` (row-major), ``cam_t_m2c`` (mm) per
 annotation and ``cam_K``, ``depth_scale`` per image. Loaders ignore keys they do not know.
@@ -98,8 +99,8 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
         raise HwangmodError(f"--ignore must be one of {', '.join(IGNORE_MODES)}, got {ignore!r}")
     src = common.Source(dataset, splits, need_masks=False)
     bare = [(s, sid) for s, sid in src.scenes if not src.has_masks(s, sid)]
-    if bare and amodal:
-        raise HwangmodError("--amodal needs the dataset's masks (no mask/ folder)", src.dl.scene(*bare[0]).dir)
+    if bare and (amodal or len(bare) < len(src.scenes)):
+        src.require_masks()  # --amodal needs masks; some scenes with and some without: a broken copy
     out = common.prepare_out(out, (ANNOTATIONS, *src.splits), force, src.dl.root)
     (out / ANNOTATIONS).mkdir(exist_ok=True)
     counts = {}
@@ -136,7 +137,7 @@ def export_coco(dataset, out, splits=None, seg: str = "polygon", ignore: str = "
     if bare:
         import warnings
 
-        warnings.warn(f"{len(bare)} of {len(src.scenes)} scenes have no masks: their annotations carry boxes from "
-                      f"scene_gt_info (bbox_visib, px_count_visib) and no segmentation", stacklevel=2)
+        warnings.warn(f"the dataset has no masks ({len(bare)} scenes): annotations carry boxes from scene_gt_info "
+                      "(bbox_visib, px_count_visib) and no segmentation", stacklevel=2)
     src.warn()
     return counts

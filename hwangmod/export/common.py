@@ -135,11 +135,15 @@ class Source:
         self.fixes: dict[tuple[str, int], tuple[int, float]] = {}
         self.skipped: dict[Path, str] = {}  # rgb files that do not decode -> why
         if need_masks:
-            for s, sid in self.scenes:
-                if not self.has_masks(s, sid):
-                    sl = self.dl.scene(s, sid)
-                    kind = next(k for k in (layout.MASK_DIR, layout.MASK_VISIB_DIR) if not sl.image_dir(k).is_dir())
-                    raise HwangmodError(f"no {kind}/ folder: this export needs the dataset's masks", sl.dir)
+            self.require_masks()
+
+    def require_masks(self) -> None:
+        """Raise one line naming the first selected scene without its mask/ or mask_visib/ folder."""
+        for s, sid in self.scenes:
+            if not self.has_masks(s, sid):
+                sl = self.dl.scene(s, sid)
+                kind = next(k for k in (layout.MASK_DIR, layout.MASK_VISIB_DIR) if not sl.image_dir(k).is_dir())
+                raise HwangmodError(f"no {kind}/ folder: this export needs the dataset's masks", sl.dir)
 
     def has_masks(self, split: str, scene_id: int) -> bool:
         """Whether the scene has its mask/ and mask_visib/ folders (another tool's dataset may have neither)."""
