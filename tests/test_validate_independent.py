@@ -88,3 +88,26 @@ def test_fast_png_decoding_equals_opencv(tmp_path):
     bad[len(bad) // 2] ^= 0xFF  # a flipped byte inside IDAT: the CRC (or zlib) says no
     assert decode_gray_png(bytes(bad)) is None
     assert decode_gray_png(ours[:-12]) is None  # no IEND
+
+
+def test_the_c_kernel_leaves_no_temporary_folder(tmp_path):
+    """validate --workers 2 builds the C re-raster once, before forking, and removes its folder at exit."""
+    import os
+    import subprocess
+
+    from hwangmod.validate import zbuffer
+
+    if zbuffer.load() is None:
+        pytest.skip(zbuffer.status())
+    job = write_job(tmp_path, "k", scenes=2, views=1, width=64, height=48, extra='engine = "raster"\n')
+    render_job(job, progress=False)
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    code = ("import tempfile, pathlib; from hwangmod.validate import validate_dataset, zbuffer; "
+            f"r = validate_dataset({str(tmp_path / 'out-k')!r}, workers=2); "
+            "assert r.findings == [] and r.images_checked == 2, r.findings; "
+            "print(zbuffer.status(), len(list(pathlib.Path(tempfile.gettempdir()).glob('hwangmod-zbuffer-*'))))")
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, "TMPDIR": str(tmp)}, check=True,
+                         capture_output=True, text=True).stdout.split()
+    assert out[:3] == ["compiled", "C", "kernel"] and out[-1] == "1"  # one build, in the parent
+    assert list(tmp.iterdir()) == []  # and gone when it exited

@@ -119,6 +119,9 @@ def _map(tasks, ctx: RunContext, workers: int, progress: bool):
     else:
         import multiprocessing as mp
 
+        from hwangmod.validate import zbuffer
+
+        zbuffer.load()  # built here, inherited by the forked workers (their exit skips atexit: no leftovers)
         with mp.get_context("fork").Pool(workers, initializer=_init_worker, initargs=(ctx,)) as pool:
             for r in pool.imap(_scene_task, tasks, chunksize=max(1, min(16, len(tasks) // (4 * workers)))):
                 yield r
