@@ -30,6 +30,8 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).parent))
 from _common import report, spread  # noqa: E402
 
@@ -103,20 +105,40 @@ def _job(tmp: Path, args, preset="orchard", views=2, width=640, height=480, samp
     p = tmp / f"{preset}.toml"
     p.write_text(JOB.format(preset=preset, scenes=args.scenes, views=views, repo=REPO, out=tmp / preset,
                             width=width, height=height, samples=samples))
+    if preset == "orchard" and args.preset != "orchard":
+        p.write_text(p.read_text().replace(f"{REPO}/scenes/orchard.toml", f"{REPO}/scenes/{args.preset}.toml"))
     if preset == "orchard" and (args.leaf_density or args.instanced):  # a variant of the preset
-        text = (REPO / "scenes" / "orchard.toml").read_text()
+        text = (REPO / "scenes" / f"{args.preset}.toml").read_text()
         if args.leaf_density:
             line = next(x for x in text.splitlines() if x.startswith("leaf_density ="))
             text = text.replace(line, f"leaf_density = {args.leaf_density}")
         if args.instanced:
             text = text.replace("[tree]\n", "[tree]\nleaf_instances = true\n")
         (tmp / "orchard_variant.toml").write_text(text)
-        p.write_text(p.read_text().replace(f"{REPO}/scenes/orchard.toml", str(tmp / "orchard_variant.toml")))
+        p.write_text(p.read_text().replace(f"{REPO}/scenes/{args.preset}.toml", str(tmp / "orchard_variant.toml")))
     return p
 
 
 def _row(what, values, fmt=".3f") -> dict:
     return {"what": what, **{k: f"{v:{fmt}}" if k != "runs" else v for k, v in spread(values).items()}}
+
+
+def _visible_fruit_per_view(spec, inputs, assets) -> list[int]:
+    """Per view: how many fruit show at least the preset's ``camera.min_visible_px`` (40) pixels, counted as
+    the sampler's view check does (rasterised at 1/4 size, x 16)."""
+    from hwangmod.core.raster import rasterize
+    from hwangmod.scene.spec import posed_meshes
+    from hwangmod.scene.views import VISIBILITY_DOWNSCALE, small_camera
+
+    K, w, h = small_camera(inputs)
+    out = []
+    for v in spec["views"]:
+        meshes, ids = posed_meshes(spec["fruits"], spec["occluders"], assets, v["R_w2c"], v["t_w2c"])
+        _, idx = rasterize(K, w, h, meshes, ids)
+        n = len(spec["fruits"])
+        px = np.bincount(idx.ravel(), minlength=n + 1)[1 : n + 1] * VISIBILITY_DOWNSCALE**2
+        out.append(int((px >= 40).sum()))
+    return out
 
 
 def sampling(args, tmp: Path) -> list[dict]:
@@ -127,7 +149,7 @@ def sampling(args, tmp: Path) -> list[dict]:
     job = load_job(_job(tmp, args))
     j = job.job
     assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
-    gen_runs, samp_runs, tris, fruit = [], [], {}, []
+    gen_runs, samp_runs, tris, fruit, visible = [], [], {}, [], []
     for r in range(args.runs):
         gen_s, samp_s = [], []
         for k in range(args.scenes):
@@ -140,6 +162,7 @@ def sampling(args, tmp: Path) -> list[dict]:
             shapes = [assets.occluder_shape(o) for o in spec["occluders"]]
             gen_s.append(time.process_time() - t)
             if r == 0:
+                visible += _visible_fruit_per_view(spec, job.sampling(), assets)
                 for o, s in zip(spec["occluders"], shapes):
                     tris.setdefault(o["kind"], []).append(len(s.mesh.faces))
                 tris.setdefault("total", []).append(sum(len(s.mesh.faces) for s in shapes))
@@ -147,7 +170,8 @@ def sampling(args, tmp: Path) -> list[dict]:
         samp_runs.append(sum(samp_s) / len(samp_s))
         gen_runs.append(sum(gen_s) / len(gen_s))
     rows = [_row("sample CPU s/scene (over runs)", samp_runs), _row("tree gen CPU s/scene (over runs)", gen_runs),
-            _row("fruit/scene (over scenes)", fruit, ".0f")]
+            _row("fruit/scene (over scenes)", fruit, ".0f"),
+            _row("fruit visible in a view, >= min_visible_px (over views)", visible, ".0f")]
     rows += [_row(f"triangles {kind} (over occluders x scenes)", v, ".0f") for kind, v in tris.items()]
     return rows
 
@@ -189,6 +213,7 @@ def main():
     ap.add_argument("--build", action="store_true", help="time Cycles' scene build (bpy) instead of sampling")
     ap.add_argument("--instanced", action="store_true", help="the preset with [tree] leaf_instances = true")
     ap.add_argument("--leaf-density", type=float, default=0.0, help="override [tree] leaf_density")
+    ap.add_argument("--preset", default="orchard", help="a scenes/*.toml orchard preset, e.g. orchard_hedgerow")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--cycles", action="store_true")
     ap.add_argument("--width", type=int, default=320)
@@ -199,10 +224,10 @@ def main():
         if args.cycles:
             report(f"orchard_cycles_{args.width}x{args.height}", cycles(args, Path(d)), vars(args))
         elif args.build:
-            name = "orchard_build" + ("_instanced" if args.instanced else "") + (f"_ld{args.leaf_density:g}" if args.leaf_density else "")
+            name = f"{args.preset}_build" + ("_instanced" if args.instanced else "") + (f"_ld{args.leaf_density:g}" if args.leaf_density else "")
             report(name, build(args, Path(d)), vars(args))
         else:
-            report("orchard_sampling", sampling(args, Path(d)), vars(args))
+            report(f"{args.preset}_sampling", sampling(args, Path(d)), vars(args))
 
 
 if __name__ == "__main__":

@@ -269,3 +269,63 @@ def test_bad_tree_parameter_exit_2(tmp_path, capsys, key, value, match):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and match in err and "bad_orchard.toml" in err
     assert not (tmp_path / "out-job").exists()
+
+
+@pytest.mark.slow
+def test_hedgerow_preset(tmp_path, capsys):
+    """scenes/orchard_hedgerow.toml (issue 28 item 1): a raster job validates; the main tree's leaf area
+    (its mesh's triangles) over the crown's ground area is the preset's LAI; 100-600 fruit, some inside;
+    row neighbours overlap the crown, the next row stands across the alley; no fruit enters any tree
+    (trimesh containment of wood and leaf surface points of the main tree and every neighbour)."""
+    p = write_job(tmp_path, name="hedge", scenes=1, views=1, width=96, height=72, scene="orchard_hedgerow",
+                  extra='engine = "raster"')
+    render_job(p, progress=False)
+    assert main(["validate", str(tmp_path / "out-hedge")]) == 0
+    capsys.readouterr()
+    job = load_job(p)
+    assets = load_assets(job.job["models"], job.job["occluders"], [1, 2])
+    spec = load_spec(tmp_path / "out-hedge" / "train_pbr" / "000000" / layout.SCENE_SPEC)
+    occ, fruits = spec["occluders"], spec["fruits"]
+    g = occ[1]["generator"]
+    sk = tree.skeleton(g["seed"], g["params"])
+    lm = assets.occluder_shape(occ[1]).mesh
+    tri = lm.vertices[lm.faces]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    assert 4.0 <= area / (np.pi * sk.radii[0] * sk.radii[1]) <= 6.0  # preset lai = 5
+    assert len(lm.faces) // tree.LEAF_FACES >= 10_000 and g["leaf_instances"] is True
+    assert 100 <= len(fruits) <= 600
+    q = (np.array([f["t"] for f in fruits]) - sk.centre) / sk.radii
+    assert (np.einsum("ij,ij->i", q, q) < 0.8**2).sum() >= 1  # a share hangs inside the crown
+    r_main = sk.radii[0]
+    for o in occ:
+        if o["kind"] == "neighbour_wood":
+            r_nb = tree.skeleton(o["generator"]["seed"], o["generator"]["params"]).radii[0]
+            x, y = o["t"][:2]
+            if abs(y) < 1000:  # the same row: 2-3.5 m apart (+ jitter), crowns overlapping
+                assert 2000 < abs(x) < 3700 and abs(x) < r_main + r_nb
+            else:
+                assert y >= r_main + r_nb + 1400
+    peds = np.asarray(occ[0]["generator"]["peduncles"]).reshape(-1, 7)
+    assert len(peds) == len(fruits)
+    posed = [(o, (assets.occluder_shape(o).mesh.vertices @ np.asarray(o["R"]).T + o["t"]))
+             for o in occ if o["kind"] != "ground"]
+    rng = np.random.default_rng(0)
+    checked = 0
+    for gi in rng.choice(len(fruits), 40, replace=False):
+        f = fruits[gi]
+        shape = assets.models[f["obj_id"]]
+        fm = trimesh.Trimesh(shape.mesh.vertices @ f["R"].T + f["t"], shape.mesh.faces, process=False)
+        for o, v in posed:
+            m = assets.occluder_shape(o).mesh
+            near = np.flatnonzero(np.linalg.norm(v - f["t"], axis=1) < shape.radius + 60)
+            if len(near) == 0:
+                continue
+            fc = np.unique(np.flatnonzero(np.isin(m.faces, near).any(1)))
+            pts = _surface_points(m, fc) @ np.asarray(o["R"]).T + o["t"]
+            if o["kind"] == "tree_wood":  # the fruit's own peduncle touches it by design
+                a, b = peds[gi, :3], peds[gi, 3:6]
+                s = np.clip((pts - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1)
+                pts = pts[np.linalg.norm(pts - a - s[:, None] * (b - a), axis=1) > peds[gi, 6] + 1.0]
+            assert not fm.contains(pts).any(), f"{o['kind']} enters fruit {gi}"
+            checked += len(pts)
+    assert checked > 10_000

@@ -6,6 +6,13 @@ stands at +Y (``row_spacing_mm`` away). Every draw of this layout (tree, fruit, 
 comes from the scene's ``tree`` stream (:func:`hwangmod.scene.draws.stream_rng`); lights, Cycles seeds and the
 background are drawn from the scene's main generator exactly as in the other layouts.
 
+Planting (``[orchard] planting``): "spaced" (the default) keeps four cheaper neighbours at least
+:data:`NEIGHBOUR_GAP_MM` from the crown; "hedgerow" plants a continuous row, crowns overlapping, and three
+trees across the alley (:func:`_hedgerow`); fruit of the main tree stay clear of every neighbour's wood and
+neighbours drop the leaves that would touch a fruit. ``[tree] lai`` > 0 sets the canopy density as leaf area
+index (one-sided leaf area over the crown's ground area) instead of ``leaf_density``; ``[tree]
+leaf_instances`` lets Cycles instance the leaves (:func:`hwangmod.scene.tree.leaf_instances`).
+
 Fruit hang from twig tips (:mod:`hwangmod.scene.layouts.orchard_fruit`). The preset's ``[fruit] count`` is
 not used here: the number of fruit is clusters x fruit per cluster (those that fit). Sections: ``[tree]``
 (:data:`TREE_SCHEMA`) and ``[orchard]`` (:data:`ORCHARD_SCHEMA`).
@@ -24,7 +31,7 @@ from hwangmod.scene.draws import SEED_MAX, count, count_check, pick, scene_rng, 
 from hwangmod.scene.finish import finish_scene
 from hwangmod.scene.fruit import FruitKinds
 from hwangmod.scene.layouts.base import Layout
-from hwangmod.scene.layouts.orchard_fruit import hang_fruit, leaves_touching_fruit
+from hwangmod.scene.layouts.orchard_fruit import clear_of_neighbour, hang_fruit, leaves_touching_fruit
 from hwangmod.scene.spec import SamplingInputs, SceneSpec
 from hwangmod.scene.views import small_camera, view_ok
 
@@ -32,6 +39,10 @@ NEIGHBOUR_GAP_MM = 300.0  # at least this gap between the crowns of the tree and
 ALLEY_MIN_MM = 1500.0  # at least this alley between the crowns of two rows
 CAMERA_MIN_HEIGHT_MM = 250.0
 CROWN_EYE_SCALE = 0.9  # cameras start outside the crown ellipsoid shrunk by this factor
+LEAF_AREA_SHAPE = 0.72  # a leaf's area / (length x width): measured on tree._leaf_local's blades and petioles
+LEAVES_PER_NODE = 2.0  # a leaf node carries 1-3 leaves (tree._leaves)
+HEDGEROW = ((-1, 0), (1, 0), (-1, 1), (0, 1), (1, 1))  # neighbours (x in tree spacings, y in rows)
+HEDGEROW_OVERLAP = 0.9  # hedgerow: trunks at most this x the sum of the two crown radii apart
 
 
 def _between(lo, hi):
@@ -58,10 +69,11 @@ TREE_SCHEMA = {
     "leaf_width_ratio": F("range", [0.4, 0.5], _between(0.1, 1.0)),
     "petiole_mm": F("range", [10.0, 15.0], _between(2.0, 40.0)),
     "leaf_instances": F(bool, False),  # leaves as instances of a few blade shapes (Cycles instances them)
+    "lai": F(float, 0.0, _between(0.0, 12.0)),  # > 0: leaf area index over the crown's ground area (m²/m²)
 }
 
 ORCHARD_SCHEMA = {
-    "clusters": F("range", [3, 7], _whole_between(1, 50)),
+    "clusters": F("range", [3, 7], _whole_between(1, 400)),
     "fruit_per_cluster": F("range", [1, 3], _whole_between(1, 10)),
     "peduncle_mm": F("range", [15.0, 35.0], _between(3.0, 150.0)),
     "sway_deg": F(float, 15.0, _between(0.0, 60.0)),
@@ -71,6 +83,8 @@ ORCHARD_SCHEMA = {
     "row_spacing_mm": F("range", [5500.0, 6500.0], _between(2000.0, 20000.0)),
     "ground_cell_mm": F(float, 400.0, _between(50.0, 2000.0)),
     "view_azimuth_deg": F(float, 55.0, _between(0.0, 180.0)),
+    "planting": F("choice", "spaced", choices=("spaced", "hedgerow")),
+    "inner_fraction": F(float, 0.0, _between(0.0, 1.0)),  # share of fruit clusters started inside the crown
 }
 
 
@@ -97,6 +111,16 @@ def tree_params(rng, t: dict) -> dict:
     }
 
 
+def _nodes_for_lai(seed: int, params: dict, lai: float) -> float:
+    """Leaf nodes per twig segment that give leaf area index ``lai``: one-sided leaf area (mean leaf
+    :data:`LEAF_AREA_SHAPE` x length x width, mm²) over the crown ellipsoid's ground area (pi r_x r_y)."""
+    sk = tree.skeleton(seed, params)
+    L = sum(params["leaf_length_mm"]) / 2
+    area = LEAF_AREA_SHAPE * L * L * sum(params["leaf_width_ratio"]) / 2
+    n_leaves = lai * np.pi * sk.radii[0] * sk.radii[1] / area
+    return float(n_leaves / (LEAVES_PER_NODE * max(len(sk.twigs), 1)))
+
+
 def _crown_radius(params: dict) -> float:
     return (params["height_mm"] - params["trunk_height_mm"]) / 2 * 1.08 * max(params["crown_ratio"], 1.0)
 
@@ -104,6 +128,8 @@ def _crown_radius(params: dict) -> float:
 def _tree_gen(rng, t: dict, lod: float) -> dict:
     g = {"kind": "citrus_tree", "version": tree.TREE_VERSION, "seed": int(rng.integers(SEED_MAX)),
          "params": tree_params(rng, t), "lod": float(lod), "peduncles": [], "drop_leaves": []}
+    if t.get("lai", 0.0) > 0:
+        g["params"]["leaf_nodes_per_twig_segment"] = _nodes_for_lai(g["seed"], g["params"], t["lai"])
     if t.get("leaf_instances"):  # absent otherwise: the generators (and bytes) of earlier datasets stay
         g["leaf_instances"] = True
     return g
@@ -135,7 +161,9 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
                  _occluder("tree_leaves", gen, "leaves", np.eye(3), np.zeros(3), f"tree_{tag}_leaves")]
     r_main = _crown_radius(gen["params"])
     spacing, row = uniform(trng, orc["tree_spacing_mm"]), uniform(trng, orc["row_spacing_mm"])
-    if orc["neighbours"]:
+    if orc["neighbours"] and orc["planting"] == "hedgerow":
+        fruits, occluders = _hedgerow(trng, preset, assets, gen, fruits, occluders, tag, spacing, row, r_main)
+    elif orc["neighbours"]:
         for k, (fx, fy) in enumerate(((-1, 0), (1, 0), (-0.5, 1), (0.5, 1))):
             ng = _tree_gen(trng, preset["tree"], orc["neighbour_lod"])
             r_nb = _crown_radius(ng["params"])
@@ -154,6 +182,39 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
     views = orchard_views(trng, preset, inputs, assets, fruits, occluders, gen, scene_index)
     centroid = np.mean([f["t"] for f in fruits], axis=0)
     return finish_scene(rng, preset, inputs, scene_index, fruits, occluders, views, centroid)
+
+
+def _hedgerow(trng, preset, assets, gen, fruits, occluders, tag, spacing, row, r_main):
+    """Neighbours planted as a continuous row (``tree_spacing_mm`` apart along X, but at most
+    :data:`HEDGEROW_OVERLAP` x the two crown radii, so the crowns overlap) and the
+    next row across the alley (+Y, at least :data:`ALLEY_MIN_MM` between crowns). Fruit of the main tree that
+    would interpenetrate a neighbour's wood are taken off (with their peduncles), and each neighbour drops the
+    leaves that would touch a fruit, as the main tree does. -> (fruits, occluders)."""
+    orc = preset["orchard"]
+    nbs = []
+    for k, (fx, fy) in enumerate(HEDGEROW):
+        ng = _tree_gen(trng, preset["tree"], orc["neighbour_lod"])
+        r_nb = _crown_radius(ng["params"])
+        y = max(row, r_main + r_nb + ALLEY_MIN_MM) if fy else 0.0
+        x = min(spacing, HEDGEROW_OVERLAP * (r_main + r_nb))  # crowns always overlap
+        pos = np.array([fx * x + trng.normal(0, 50), fy * y + trng.normal(0, 50), 0.0])
+        nbs.append((k, ng, rot_about([0, 0, 1], trng.uniform(0, 2 * np.pi)), pos))
+    keep = np.ones(len(fruits), bool)
+    for _, ng, Rn, pos in nbs:
+        keep &= clear_of_neighbour(fruits, assets, ng, Rn, pos)
+    if not keep.any():
+        raise HwangmodError("no fruit clear of the neighbour trees (check [orchard] tree_spacing_mm)")
+    if not keep.all():  # the main tree regrows without the dropped fruits' peduncles; leaves re-dropped
+        fruits = [f for f, k in zip(fruits, keep) if k]
+        gen["peduncles"] = [p for p, k in zip(gen["peduncles"], keep) if k]
+        gen["drop_leaves"] = leaves_touching_fruit(gen, fruits, assets)
+        occluders = [dict(o, generator=dict(gen, part=o["generator"]["part"])) for o in occluders]
+    for k, ng, Rn, pos in nbs:
+        ng["drop_leaves"] = leaves_touching_fruit(ng, fruits, assets, pose=(Rn, pos))
+        label = f"neighbour{k}_{tag}"
+        occluders += [_occluder("neighbour_wood", ng, "wood", Rn, pos, label + "_wood"),
+                      _occluder("neighbour_leaves", ng, "leaves", Rn, pos, label + "_leaves")]
+    return fruits, occluders
 
 
 # ---------------------------------------------------------------- views

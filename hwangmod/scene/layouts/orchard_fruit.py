@@ -31,6 +31,7 @@ LEAF_FRUIT_MARGIN_MM = 2.0
 GROUND_CLEARANCE_MM = 50.0
 COARSE_FACETS = 256  # hull facets kept for the fruit collision tests (see coarse)
 TUBE_STEP_MM = 2.0  # spacing of the tube probe stations along a segment
+INNER_SHELL = 0.75  # "inner" twig tips lie inside the crown ellipsoid shrunk by this factor
 
 
 def stem_point(shape) -> np.ndarray:
@@ -97,7 +98,12 @@ def fruit_hits_wood(shape, R, t, p0, p1, r, margin: float = WOOD_MARGIN_MM) -> b
 
 
 def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]:
-    """Fruit hanging from twig tips -> (fruits, peduncles [x0, y0, z0, x1, y1, z1, r])."""
+    """Fruit hanging from twig tips -> (fruits, peduncles [x0, y0, z0, x1, y1, z1, r]).
+
+    A cluster starts at a tip on the alley side (:data:`FRONT_FRACTION` of clusters) or anywhere; with
+    ``[orchard] inner_fraction`` > 0 that share starts at an inner tip (inside :data:`INNER_SHELL` of the
+    crown ellipsoid) instead. Placed fruit and peduncles are first culled by their bounding spheres (the
+    same test the pairwise checks start with), so a tree of hundreds of fruit stays cheap."""
     orc, fr = preset["orchard"], preset["fruit"]
     sk = tree.skeleton(gen["seed"], gen["params"])
     tw = sk.twigs
@@ -105,9 +111,16 @@ def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]
     tips = sk.p1[term]
     wood_r = np.maximum(sk.r0, sk.r1)
     front = np.flatnonzero(tips[:, 1] < -0.2 * sk.radii[1])
+    q = (tips - sk.centre) / sk.radii
+    inner = np.flatnonzero(exact.dot(q, q) < INNER_SHELL**2)
+    inner_p = float(orc.get("inner_fraction", 0.0))
     fruits, peduncles, placed = [], [], []
+    centres, radii = np.zeros((0, 3)), np.zeros(0)
     for _ in range(count(rng, orc["clusters"])):
-        pool = front if (len(front) and rng.random() < FRONT_FRACTION) else np.arange(len(tips))
+        if inner_p > 0 and len(inner) and rng.random() < inner_p:  # no draw at all with the default 0
+            pool = inner
+        else:
+            pool = front if (len(front) and rng.random() < FRONT_FRACTION) else np.arange(len(tips))
         first = tips[pick(rng, list(pool))]
         near = np.argsort(exact.norm(tips - first, axis=1))[:NEAR_TIPS]
         for _ in range(count(rng, orc["fruit_per_cluster"])):
@@ -121,24 +134,44 @@ def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]
                 t = top - exact.mm(R, stem)
                 if t[2] - shape.radius < GROUND_CLEARANCE_MM:
                     continue
-                if any(shapes_collide(shape, R, t, 1.0, s2, R2, t2, 1.0, fr["clearance_mm"]) for s2, R2, t2 in placed):
+                close = np.flatnonzero(exact.norm(centres - t, axis=1) <= shape.radius + radii + fr["clearance_mm"])
+                if any(shapes_collide(shape, R, t, 1.0, *placed[i], 1.0, fr["clearance_mm"]) for i in close):
                     continue
                 ped = np.asarray(peduncles).reshape(-1, 7)
                 if fruit_hits_wood(shape, R, t, np.vstack([sk.p0, ped[:, :3]]), np.vstack([sk.p1, ped[:, 3:6]]),
                                    np.r_[wood_r, ped[:, 6]]):
                     continue
                 new = (A[None], top[None], np.array([PEDUNCLE_RADIUS_MM]))
-                if any(fruit_hits_wood(s2, R2, t2, *new) for s2, R2, t2 in placed):
+                close = np.flatnonzero(_seg_dist(centres, *new[:2])[:, 0] < radii + PEDUNCLE_RADIUS_MM + WOOD_MARGIN_MM)
+                if any(fruit_hits_wood(*placed[i], *new) for i in close):
                     continue
                 placed.append((shape, R, t))
+                centres, radii = np.vstack([centres, t]), np.r_[radii, shape.radius]
                 peduncles.append([float(x) for x in (*A, *top)] + [PEDUNCLE_RADIUS_MM])
                 fruits.append({"obj_id": int(o), "R": R, "t": t, "appearance": kinds.appearance(rng, o)})
                 break
     return fruits, peduncles
 
 
-def leaves_touching_fruit(gen: dict, fruits, assets, margin: float = LEAF_FRUIT_MARGIN_MM) -> list[int]:
-    """Indices of the tree's leaves whose vertices or face centres enter a fruit's hull grown by margin."""
+def clear_of_neighbour(fruits, assets, ngen: dict, Rn, tn) -> list[bool]:
+    """Which fruit (world frame) keep clear of a neighbour tree's wood (``ngen`` posed at Rn, tn, mm)."""
+    sk = tree.wood_segments(ngen)
+    wood_r = np.maximum(sk.r0, sk.r1)
+    Rn = np.asarray(Rn, float)
+    out = []
+    for fu in fruits:
+        shape = coarse(assets.models[fu["obj_id"]])
+        t = exact.mm(Rn.T, fu["t"] - tn)  # into the neighbour's frame
+        out.append(not fruit_hits_wood(shape, exact.mm(Rn.T, fu["R"]), t, sk.p0, sk.p1, wood_r))
+    return out
+
+
+def leaves_touching_fruit(gen: dict, fruits, assets, margin: float = LEAF_FRUIT_MARGIN_MM, pose=None) -> list[int]:
+    """Indices of the tree's leaves whose vertices or face centres enter a fruit's hull grown by margin;
+    ``pose`` (R, t): the tree's pose in the world (fruit are in world coordinates), default the origin."""
+    if pose is not None:
+        Rn = np.asarray(pose[0], float)
+        fruits = [dict(fu, R=exact.mm(Rn.T, fu["R"]), t=exact.mm(Rn.T, fu["t"] - pose[1])) for fu in fruits]
     lv = tree.leaves(gen["seed"], gen["params"], gen["lod"], bool(gen.get("leaf_instances", False)))
     f = tree.leaf_faces()
     probes = np.concatenate([lv.verts, lv.verts[:, f].mean(2)], axis=1)  # (L, P, 3)
