@@ -66,10 +66,9 @@ print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages)})
 
 
 def _clear_caches():
-    from hwangmod.scene import assets, ground, tree
+    from hwangmod.scene.assets import clear_generator_caches
 
-    for f in (tree._skeleton, tree._leaves, tree._tree_parts, ground._ground, assets._generated_shape):
-        f.cache_clear()
+    clear_generator_caches()
 
 
 BUILD = r"""

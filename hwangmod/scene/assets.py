@@ -101,6 +101,15 @@ def _generated_shape(gen_json: str, name: str) -> Shape:
     return Shape(name, "", m, float(exact.norm(v, axis=1).max()), box, v)
 
 
+def clear_generator_caches() -> None:
+    """Forget every regenerated mesh (tree skeletons, leaves and parts, the ground, generated shapes), as in
+    a fresh process: for cold-start measurements."""
+    from hwangmod.scene import ground, tree
+
+    for f in (tree._skeleton, tree._leaves, tree._tree_parts, ground._ground, _generated_shape):
+        f.cache_clear()
+
+
 def load_assets(models_dir, occluders_dir, obj_ids, models_eval_dir=None, spec_path=None) -> SceneAssets:
     """The job's fruit models (``obj_ids`` from ``models_dir``) and every leaf_*/branch_* mesh of
     ``occluders_dir``. A missing or bad model folder is a SpecError on the job's ``job.models`` key."""
