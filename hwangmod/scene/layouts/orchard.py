@@ -85,6 +85,8 @@ ORCHARD_SCHEMA = {
     "view_azimuth_deg": F(float, 55.0, _between(0.0, 180.0)),
     "planting": F("choice", "spaced", choices=("spaced", "hedgerow")),
     "inner_fraction": F(float, 0.0, _between(0.0, 1.0)),  # share of fruit clusters started inside the crown
+    "near_tips": F(int, 8, _between(1, 200)),  # a cluster's fruit hang from this many tips nearest its first
+    "fruit_tries": F(int, 25, _between(1, 200)),  # tips / poses tried per fruit before it is left out
 }
 
 

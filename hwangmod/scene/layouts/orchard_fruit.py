@@ -122,12 +122,12 @@ def hang_fruit(rng, preset: dict, assets, kinds, gen: dict) -> tuple[list, list]
         else:
             pool = front if (len(front) and rng.random() < FRONT_FRACTION) else np.arange(len(tips))
         first = tips[pick(rng, list(pool))]
-        near = np.argsort(exact.norm(tips - first, axis=1))[:NEAR_TIPS]
+        near = np.argsort(exact.norm(tips - first, axis=1))[: int(orc.get("near_tips", NEAR_TIPS))]
         for _ in range(count(rng, orc["fruit_per_cluster"])):
             o = kinds.draw_obj_id(rng)
             shape = coarse(assets.models[o])
             stem = stem_point(shape)
-            for _ in range(FRUIT_TRIES):
+            for _ in range(int(orc.get("fruit_tries", FRUIT_TRIES))):
                 A = tips[pick(rng, list(near))]
                 R = stem_up(rng, orc["sway_deg"])
                 top = A - R[:, 2] * uniform(rng, orc["peduncle_mm"])
