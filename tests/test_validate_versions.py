@@ -11,10 +11,11 @@ from hwangmod.farm.runner import render_job
 from hwangmod.validate import validate_dataset
 
 
-def test_versions_differ_is_the_farms_rule():
+def test_versions_differ_has_one_home_shared_with_the_farm():
     recs = [{"versions": {"numpy": "1.26.4", "bpy": "5.0.1"}}, None, {"versions": {"numpy": "1.26.3", "bpy": "5.0.1"}},
             {"seed": 3}, {"versions": {"opencv": "4.11"}}]
-    assert versions_differ(recs) == bookkeeping.versions_differ(recs) == {"numpy": ["1.26.3", "1.26.4"]}
+    assert bookkeeping.versions_differ is versions_differ
+    assert versions_differ(recs) == {"numpy": ["1.26.3", "1.26.4"]}
     assert versions_differ([recs[0], recs[0]]) == {}
 
 

@@ -48,6 +48,7 @@ from importlib import metadata
 from pathlib import Path
 
 from hwangmod.bop import layout
+from hwangmod.bop.provenance import MADE_WITH, scene_made_with, versions_differ  # noqa: F401 (the farm's API)
 from hwangmod.core.atomic import write_text_atomic
 from hwangmod.core.errors import HwangmodError
 from hwangmod.sensor import effects
@@ -61,7 +62,6 @@ CLAIM_STALE_S = 3600.0  # a claim from another host not refreshed for this long 
 # the distributions whose version can change a dataset's bytes (bpy carries Cycles and OIDN)
 BYTE_PACKAGES = ("numpy", "scipy", "trimesh", "opencv-contrib-python-headless", "pymeshlab", "fast-simplification",
                  "imageio", "OpenEXR", "bpy")
-MADE_WITH = "made_with"
 
 
 def state_dir(root, split: str) -> Path:
@@ -276,15 +276,6 @@ def _first_difference(a, b, path=""):
     return None if a == b else (path, a, b)
 
 
-def scene_made_with(scene_dir: Path, split: str):
-    """The ``made_with`` record in a scene folder's scene_spec.json; None where absent or unreadable."""
-    p = layout.SceneLayout(scene_dir, split).scene_spec
-    try:
-        return json.loads(p.read_text()).get(MADE_WITH)
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
 def check_complete(spec, scenes, force: bool = False) -> list[int]:
     """The scenes among ``scenes`` (complete folders) that were made with another job: [] when all match.
     Without ``force`` the first mismatch raises one line naming the scene, the key and both values."""
@@ -292,7 +283,7 @@ def check_complete(spec, scenes, force: bool = False) -> list[int]:
     split_dir = spec.out / spec.job["split"]
     stale = []
     for k in sorted(scenes):
-        got = scene_made_with(split_dir / layout.scene_name(k), spec.job["split"])
+        got = scene_made_with(layout.SceneLayout(split_dir / layout.scene_name(k), spec.job["split"]))
         d = ("made_with", "absent (not rendered by this hwangmod)", "this job's") if got is None else \
             _first_difference(got, want)
         if d is None:
@@ -304,15 +295,6 @@ def check_complete(spec, scenes, force: bool = False) -> list[int]:
                                 "--force to render the mismatched scenes again", split_dir / layout.scene_name(k))
         stale.append(k)
     return stale
-
-
-def versions_differ(records) -> dict:
-    """{package: sorted versions} for the packages whose version differs among ``made_with`` records."""
-    seen: dict[str, set] = {}
-    for r in records:
-        for name, v in ((r or {}).get("versions") or {}).items():
-            seen.setdefault(name, set()).add(v)
-    return {name: sorted(vs) for name, vs in seen.items() if len(vs) > 1}
 
 
 # ------------------------------------------------------------------ claims: processes sharing a folder

@@ -83,7 +83,7 @@ def _keep_ids(sources: list[Path]) -> bool:
                 return False
             seen[split] |= ids
             for sid in ids:
-                m = scene_made_with(dl.scene(split, sid).dir, split)
+                m = scene_made_with(dl.scene(split, sid))
                 if m is None:
                     return False
                 made.add(json.dumps(m, sort_keys=True))
@@ -144,7 +144,7 @@ def merge(out, sources, link: bool = False) -> dict:
                 new = sid if keep else counts.get(split, 0)
                 counts[split] = counts.get(split, 0) + 1
                 _copy_scene(dl.scene(split, sid).dir, out / split / layout.scene_name(new), link)
-                made.append(scene_made_with(dl.scene(split, sid).dir, split))
+                made.append(scene_made_with(dl.scene(split, sid)))
                 manifest.setdefault(split, {})[new] = {"source": str(s.resolve()), "scene_id": sid}
     merged = layout.DatasetLayout(out)
     obj_ids = dataset_classes(merged.root)  # a ClassMap: valid poses per class
