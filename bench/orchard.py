@@ -38,24 +38,17 @@ from _common import report, spread  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-JOB = """
-[job]
-name = "bench-{preset}"
-scenes = {scenes}
-views = {views}
-seed = 1
-scene = "{repo}/scenes/{preset}.toml"
-output = "{out}"
-models = "{repo}/meshes/models"
-occluders = "{repo}/meshes/occluders"
-[render]
-width = {width}
-height = {height}
-samples = {samples}
-adaptive_threshold = 0.0
-denoiser = "none"
-light_bounces = 4
-"""
+
+
+def _job_text(preset, scenes, views, out, width, height, samples) -> str:
+    from hwangmod.farm.job import job_toml
+
+    return job_toml(
+        job={"name": f"bench-{preset}", "scenes": scenes, "views": views, "seed": 1,
+             "scene": f"{REPO}/scenes/{preset}.toml", "output": out, "models": REPO / "meshes" / "models",
+             "occluders": REPO / "meshes" / "occluders"},
+        render={"width": width, "height": height, "samples": samples, "adaptive_threshold": 0.0,
+                "denoiser": "none", "light_bounces": 4})
 
 RUN = r"""
 import json, sys
@@ -102,8 +95,7 @@ print("BENCH_JSON " + json.dumps({"runs": runs, "render": render, "leaf_tris_per
 
 def _job(tmp: Path, args, preset="orchard", views=2, width=640, height=480, samples=1) -> Path:
     p = tmp / f"{preset}.toml"
-    p.write_text(JOB.format(preset=preset, scenes=args.scenes, views=views, repo=REPO, out=tmp / preset,
-                            width=width, height=height, samples=samples))
+    p.write_text(_job_text(preset, args.scenes, views, tmp / preset, width, height, samples))
     if preset == "orchard" and args.preset != "orchard":
         p.write_text(p.read_text().replace(f"{REPO}/scenes/orchard.toml", f"{REPO}/scenes/{args.preset}.toml"))
     if preset == "orchard" and (args.leaf_density or args.instanced):  # a variant of the preset

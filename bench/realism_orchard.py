@@ -16,29 +16,12 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-JOB = """
-[job]
-name = "realism"
-scenes = 8
-views = 2
-seed = 1
-scene = "{repo}/scenes/{preset}.toml"
-output = "{out}"
-models = "{repo}/meshes/models"
-occluders = "{repo}/meshes/occluders"
-[render]
-width = 320
-height = 240
-samples = 32
-adaptive_threshold = 0.0
-denoiser = "oidn"
-"""
 
 
 def render(preset: str, scene: int, view: int, tmp: Path):
     import bpy  # noqa: F401  (before anything that might import pymeshlab)
 
-    from hwangmod.farm.job import load_job
+    from hwangmod.farm.job import job_toml, load_job
     from hwangmod.farm.runner import job_obj_ids
     from hwangmod.render.blender import BlenderRenderer
     from hwangmod.scene.assets import load_assets
@@ -46,7 +29,10 @@ def render(preset: str, scene: int, view: int, tmp: Path):
     from hwangmod.scene.sampler import sample_scene
 
     p = tmp / f"{preset}.toml"
-    p.write_text(JOB.format(repo=REPO, preset=preset, out=tmp / preset))
+    p.write_text(job_toml(
+        job={"name": "realism", "scenes": 8, "views": 2, "seed": 1, "scene": REPO / "scenes" / f"{preset}.toml",
+             "output": tmp / preset, "models": REPO / "meshes" / "models", "occluders": REPO / "meshes" / "occluders"},
+        render={"width": 320, "height": 240, "samples": 32, "adaptive_threshold": 0.0, "denoiser": "oidn"}))
     job = load_job(p)
     j = job.job
     assets = load_assets(j["models"], j["occluders"], job_obj_ids(job), j["models_eval"], job.path)

@@ -33,21 +33,13 @@ def build(d: Path, images: int) -> Path:
     out = d / "ds"
     if (out / SPLIT).is_dir() and len(list((out / SPLIT).iterdir())) >= images // 2:
         return out
-    (d / "job.toml").write_text(f"""
-[job]
-scenes = {images // 2}
-views = 2
-seed = 5
-scene = "{REPO / 'scenes/orchard.toml'}"
-output = "{out}"
-models = "{REPO / 'meshes/models'}"
-occluders = "{REPO / 'meshes/occluders'}"
-[render]
-engine = "raster"
-width = 640
-height = 480
-""")
+    from hwangmod.farm.job import job_toml
     from hwangmod.farm.runner import render_job
+
+    (d / "job.toml").write_text(job_toml(
+        job={"scenes": images // 2, "views": 2, "seed": 5, "scene": REPO / "scenes/orchard.toml", "output": out,
+             "models": REPO / "meshes/models", "occluders": REPO / "meshes/occluders"},
+        render={"engine": "raster", "width": 640, "height": 480}))
 
     render_job(d / "job.toml", progress=False)
     return out

@@ -38,27 +38,15 @@ THRESHOLD = 0.1  # visib_fract of a BOP19 test target
 
 
 def render_split(tmp: Path, width: int, height: int, scenes: int, views: int, engine: str) -> Path:
+    from hwangmod.farm.job import job_toml
     from hwangmod.farm.runner import render_job
 
     job = tmp / f"tk{width}.toml"
-    job.write_text(f"""
-[job]
-name = "tk{width}"
-split = "test"
-scenes = {scenes}
-views = {views}
-seed = 15
-scene = "{REPO / 'scenes' / 'canopy.toml'}"
-output = "{tmp / f'out{width}'}"
-models = "{REPO / 'meshes' / 'models'}"
-occluders = "{REPO / 'meshes' / 'occluders'}"
-[render]
-engine = "{engine}"
-width = {width}
-height = {height}
-samples = 4
-adaptive_threshold = 0.0
-""")
+    job.write_text(job_toml(
+        job={"name": f"tk{width}", "split": "test", "scenes": scenes, "views": views, "seed": 15,
+             "scene": REPO / "scenes" / "canopy.toml", "output": tmp / f"out{width}",
+             "models": REPO / "meshes" / "models", "occluders": REPO / "meshes" / "occluders"},
+        render={"engine": engine, "width": width, "height": height, "samples": 4, "adaptive_threshold": 0.0}))
     render_job(job, progress=False)
     return tmp / f"out{width}"
 

@@ -62,21 +62,13 @@ def build(d: Path, images: int) -> Path:
     preset = (REPO / "scenes" / "volume.toml").read_text()
     preset = preset.replace("count = [6, 12]", "count = 10").replace("count = [12, 24]", "count = 20")
     (d / "bench.toml").write_text(preset)
-    (d / "job.toml").write_text(f"""
-[job]
-scenes = {images // 2}
-views = 2
-seed = 11
-scene = "{d / 'bench.toml'}"
-output = "{out}"
-models = "{REPO / 'meshes/models'}"
-occluders = "{REPO / 'meshes/occluders'}"
-[render]
-engine = "raster"
-width = 640
-height = 480
-""")
+    from hwangmod.farm.job import job_toml
     from hwangmod.farm.runner import render_job
+
+    (d / "job.toml").write_text(job_toml(
+        job={"scenes": images // 2, "views": 2, "seed": 11, "scene": d / "bench.toml", "output": out,
+             "models": REPO / "meshes/models", "occluders": REPO / "meshes/occluders"},
+        render={"engine": "raster", "width": 640, "height": 480}))
 
     render_job(d / "job.toml", progress=False)
     return out
