@@ -29,7 +29,7 @@ from pathlib import Path
 
 from hwangmod.core.errors import HwangmodError
 
-REPO = Path(__file__).resolve().parents[1]
+CHECKOUT = Path(__file__).resolve().parents[1]  # a source checkout: its scenes/ and meshes/ beside the package
 SINGLE_TEST_INSTANCES = 300  # single-fruit test instances for a +-3-point 95 % interval on ADD-S@10 % near 90 %
 ALL_FRUIT_MIN_VISIB = 0.5  # ripeness_accuracy_all counts every GT fruit at least this visible
 
@@ -53,14 +53,31 @@ def adds_at_10(instances: list[dict]) -> dict:
     return {"value": 100 * k / n if n else 0.0, "instances": n, "ci95": wilson_interval(k, n)}
 
 
-def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str, engine: str, w: int, h: int, spp: int):
-    """Write one rendered part's job spec (through the one job-TOML builder) -> its path."""
+def asset_root(assets=None) -> Path:
+    """The folder whose ``scenes/`` (the presets) and ``meshes/models``, ``meshes/occluders`` the proof renders
+    from: ``assets`` when given, else the source checkout this hwangmod runs from. An installed wheel ships
+    neither, so there (or for a folder that lacks one of them) it is one line naming what to pass."""
+    root = Path(assets) if assets is not None else CHECKOUT
+    need = [root / "scenes", root / "meshes" / "models", root / "meshes" / "occluders"]
+    missing = [p for p in need if not p.is_dir()]
+    if missing:
+        where = f"{root} has no {missing[0].relative_to(root)}/" if assets is not None else \
+            "this hwangmod is not a source checkout (no scenes/ and meshes/ beside the package)"
+        raise HwangmodError(f"{where}: pass --assets DIR, a hwangmod checkout (or a copy of its scenes/ and "
+                            "meshes/ folders)")
+    return root
+
+
+def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str, engine: str, w: int, h: int, spp: int,
+         root: Path = CHECKOUT):
+    """Write one rendered part's job spec (through the one job-TOML builder) -> its path. ``root``: see
+    :func:`asset_root`."""
     from hwangmod.farm.job import job_toml
 
     path.write_text(job_toml(
         job={"name": path.stem, "split": split, "scenes": scenes, "views": 2, "seed": seed,
-             "scene": REPO / "scenes" / f"{preset}.toml", "output": out, "models": REPO / "meshes" / "models",
-             "occluders": REPO / "meshes" / "occluders"},
+             "scene": root / "scenes" / f"{preset}.toml", "output": out, "models": root / "meshes" / "models",
+             "occluders": root / "meshes" / "occluders"},
         render={"engine": engine, "width": w, "height": h, "samples": spp, "adaptive_threshold": 0.0,
                 "denoiser": "none", "light_bounces": 4},
         depth_noise={"enabled": True}))
@@ -144,7 +161,7 @@ POPULATIONS = {
 def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int = 2, scenes: int | None = None,
             engine: str | None = None, phi: int = 1, progress: bool = True, *, trainer, predict,
             input: str | None = None, device: str = "auto", preset: str = "orchard", steps: int | None = None,
-            real_test=None, predict_images=None) -> dict:
+            real_test=None, predict_images=None, assets=None) -> dict:
     """Render, train, predict, evaluate (see the module docstring) -> the report (also OUT/report.json).
 
     ``trainer(root, split, phi=, out=, seed=, threads=, progress=, input=, device=)`` must offer
@@ -166,6 +183,7 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
         raise HwangmodError(f"--preset must be one of {', '.join(E2E_PRESETS)}, got {preset!r}")
     if steps is not None and steps < 1:
         raise HwangmodError(f"--steps must be at least 1, got {steps}")
+    root = asset_root(assets)
     if real_test is not None:
         from hwangmod.evaluate.real import load_photos
 
@@ -191,7 +209,7 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
                                     ("train-multi", preset, n_train, "train_pbr"),
                                     ("test-single", "single", n_test_single, "test"),
                                     ("test-multi", preset, n_test, "test")):
-            job = _job(out / f"{name}.toml", pre, out / name, n, seeds[name], split, engine, W, H, spp)
+            job = _job(out / f"{name}.toml", pre, out / name, n, seeds[name], split, engine, W, H, spp, root)
             render_job(job, progress=progress)
         train_root = out / "train"
         if not train_root.exists():
@@ -289,13 +307,14 @@ CROSS_TEST = ("orchard", "volume", "single", "canopy")
 def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_presets=CROSS_TEST, train_scenes: int = 150,
                      test_scenes: int = 40, steps: int = 1500, seed: int = 0, threads: int = 2, engine: str | None = None,
                      phi: int = 1, input: str = "rgbd", device: str = "auto", progress: bool = True, *, trainer,
-                     predict) -> dict:
+                     predict, assets=None) -> dict:
     """What each randomisation buys: one model per training preset, the same number of training steps each
     (a fair budget whatever else the machine does), every model on every test preset. Cells: pooled
     ADD-S@10 % over every GT (visib >= 0.1), detection recall and precision, found-and-right ripeness over
     fruit with visib >= 0.5. -> {"table": {train: {test: cell}}, ...}, also OUT/cross_domain.json."""
     from hwangmod.farm.runner import render_job
 
+    root = asset_root(assets)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
@@ -309,7 +328,7 @@ def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_preset
             t = time.perf_counter()
             with phases("render"):
                 render_job(_job(out / f"{name}.toml", preset, out / name, n, seed + 200 + 100 * k + i,
-                                "test" if role == "test" else "train_pbr", engine, W, H, spp), progress=progress)
+                                "test" if role == "test" else "train_pbr", engine, W, H, spp, root), progress=progress)
             render_s[name] = time.perf_counter() - t
     table, train_s = {}, {}
     for preset in train_presets:

@@ -149,6 +149,7 @@ BAD_INPUT = {
     "pose e2e real-test": (["e2e", "--out", "{tmp}/e", "--real-test", "{tmp}/none"], "none: --real-test folder not found"),
     "pose e2e no coco": (["e2e", "--out", "{tmp}/e", "--real-test", "{tmp}"],
                          "exactly one COCO instances file"),
+    "pose e2e assets": (["e2e", "--out", "{tmp}/e", "--assets", "{tmp}"], "has no scenes/: pass --assets DIR"),
     "annotate calibrate": (["calibrate", "{tmp}/a.png", "--board", "zz", "--square", "25"],
                            "--board must be COLSxROWS"),
     "annotate split": (["split", "{tmp}", "--split", "s", "--into", "a:b"], "--into parts are NAME:PERCENT, got 'a:b'"),

@@ -252,3 +252,20 @@ def test_rgbd_model_is_refused_on_photos_without_depth(tmp_path):
     with pytest.raises(HwangmodError, match="an rgbd model cannot run on them: use --input rgb"):
         run_e2e(tmp_path / "o", real_test=tmp_path, input="rgbd", trainer=None, predict=None)
     assert not (tmp_path / "o").exists()  # refused before anything was rendered
+
+
+def test_assets_come_from_the_checkout_or_a_given_folder(tmp_path, monkeypatch):
+    """The proof renders from scenes/ and meshes/: the source checkout's by default, a given folder's on
+    request, and an installed copy without them is one line naming --assets."""
+    from hwangmod import e2e
+    from hwangmod.core.errors import HwangmodError
+
+    assert (e2e.asset_root() / "scenes" / "orchard.toml").is_file()
+    for d in ("scenes", "meshes/models", "meshes/occluders"):
+        (tmp_path / "a" / d).mkdir(parents=True)
+    assert e2e.asset_root(tmp_path / "a") == tmp_path / "a"
+    job = e2e._job(tmp_path / "j.toml", "orchard", tmp_path / "o", 1, 3, "train_pbr", "raster", 64, 48, 1, tmp_path / "a")
+    assert str(tmp_path / "a" / "scenes" / "orchard.toml") in job.read_text()
+    monkeypatch.setattr(e2e, "CHECKOUT", tmp_path / "site-packages")
+    with pytest.raises(HwangmodError, match="not a source checkout.*--assets DIR"):
+        e2e.asset_root()

@@ -68,6 +68,8 @@ def add_parser(sub) -> None:
     e.add_argument("--input", choices=["rgb", "rgbd"], default=None,
                    help="network input (default rgbd; rgb with --real-test)")
     e.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto", help="training device (auto: CUDA when present)")
+    e.add_argument("--assets", metavar="DIR", help="a folder with hwangmod's scenes/ and meshes/ (default: the "
+                   "source checkout this hwangmod runs from; an installed wheel has none)")
     e.add_argument("--json", action="store_true", help="print the summary as JSON")
     e.set_defaults(func=run_e2e)
 
@@ -132,6 +134,6 @@ def run_e2e(args) -> int:
 
     rep = harness(args.out, args.budget_min, args.seed, args.threads, args.scenes, args.engine, args.phi,
                   trainer=Trainer, predict=predict_split, input=args.input, device=args.device, preset=args.preset,
-                  steps=args.steps, real_test=args.real_test, predict_images=predict_images)
+                  steps=args.steps, real_test=args.real_test, predict_images=predict_images, assets=args.assets)
     print(json.dumps(rep, indent=1, default=float) if args.json else format_report(rep))
     return 0
