@@ -16,6 +16,12 @@ leaf_instances`` lets Cycles instance the leaves (:func:`hwangmod.scene.tree.lea
 Fruit hang from twig tips (:mod:`hwangmod.scene.layouts.orchard_fruit`). The preset's ``[fruit] count`` is
 not used here: the number of fruit is clusters x fruit per cluster (those that fit). Sections: ``[tree]``
 (:data:`TREE_SCHEMA`) and ``[orchard]`` (:data:`ORCHARD_SCHEMA`).
+
+A job with ``[sequence]`` gets one static scene and a moving camera instead of independent views: the alley
+drive (``trajectory = "row"``) or the approach to a ripe fruit (``"approach"``, optionally after
+``[orchard] drive_frames`` along the alley), :mod:`hwangmod.scene.layouts.orchard_paths`; ``[orchard]
+alley_speed_mm_s`` and ``frame_rate_hz`` set the robot's pace. Their draws follow every other draw of the
+``tree`` stream, so scenes without ``[sequence]`` are unchanged.
 """
 
 from __future__ import annotations
@@ -32,12 +38,12 @@ from hwangmod.scene.finish import finish_scene
 from hwangmod.scene.fruit import FruitKinds
 from hwangmod.scene.layouts.base import Layout
 from hwangmod.scene.layouts.orchard_fruit import clear_of_neighbour, hang_fruit, leaves_touching_fruit
+from hwangmod.scene.layouts.orchard_paths import CAMERA_MIN_HEIGHT_MM, alley_views, approach_views
 from hwangmod.scene.spec import SamplingInputs, SceneSpec
 from hwangmod.scene.views import small_camera, view_ok
 
 NEIGHBOUR_GAP_MM = 300.0  # at least this gap between the crowns of the tree and its neighbours
 ALLEY_MIN_MM = 1500.0  # at least this alley between the crowns of two rows
-CAMERA_MIN_HEIGHT_MM = 250.0
 CROWN_EYE_SCALE = 0.9  # cameras start outside the crown ellipsoid shrunk by this factor
 LEAF_AREA_SHAPE = 0.72  # a leaf's area / (length x width): measured on tree._leaf_local's blades and petioles
 LEAVES_PER_NODE = 2.0  # a leaf node carries 1-3 leaves (tree._leaves)
@@ -87,6 +93,10 @@ ORCHARD_SCHEMA = {
     "inner_fraction": F(float, 0.0, _between(0.0, 1.0)),  # share of fruit clusters started inside the crown
     "near_tips": F(int, 8, _between(1, 200)),  # a cluster's fruit hang from this many tips nearest its first
     "fruit_tries": F(int, 25, _between(1, 200)),  # tips / poses tried per fruit before it is left out
+    # [sequence] jobs only (hwangmod.scene.layouts.orchard_paths): the robot's pace along the alley
+    "alley_speed_mm_s": F("range", [200.0, 500.0], _between(1.0, 5000.0)),
+    "frame_rate_hz": F(float, 15.0, _between(0.1, 1000.0)),
+    "drive_frames": F(int, 0, _between(0, 10000)),  # approach: frames driven along the alley first
 }
 
 
@@ -145,9 +155,6 @@ def _occluder(kind: str, gen: dict, part: str | None, R, t, label: str) -> dict:
 
 def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: int) -> SceneSpec:
     """Sample orchard scene ``scene_index`` (see the module docstring)."""
-    if inputs.sequence:
-        raise HwangmodError("the orchard layout does not support [sequence] trajectories yet "
-                            "(disable [sequence] or use the canopy/volume presets)")
     rng = scene_rng(inputs.seed, scene_index)
     trng = stream_rng(inputs.seed, scene_index, "tree")
     orc = preset["orchard"]
@@ -181,9 +188,26 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
               "extent_mm": [-half_x, half_x, -row - 2000.0, row + 2500.0],
               "cell_mm": float(orc["ground_cell_mm"]), "relief_mm": 30.0}
     occluders.append(_occluder("ground", ground, None, np.eye(3), np.zeros(3), f"ground_{tag}"))
-    views = orchard_views(trng, preset, inputs, assets, fruits, occluders, gen, scene_index)
+    seq = inputs.sequence
+    if seq:
+        views = _sequence_views(trng, preset, inputs, assets, kinds, fruits, occluders, scene_index)
+    else:
+        views = orchard_views(trng, preset, inputs, assets, fruits, occluders, gen, scene_index)
     centroid = np.mean([f["t"] for f in fruits], axis=0)
-    return finish_scene(rng, preset, inputs, scene_index, fruits, occluders, views, centroid)
+    out = finish_scene(rng, preset, inputs, scene_index, fruits, occluders, views, centroid)
+    if seq:
+        out["sequence"] = {"trajectory": seq["trajectory"], "frames": len(views)}
+    return out
+
+
+def _sequence_views(trng, preset, inputs, assets, kinds, fruits, occluders, scene_index) -> list[dict]:
+    """The frames of a ``[sequence]`` job (:mod:`hwangmod.scene.layouts.orchard_paths`)."""
+    seq, orc = inputs.sequence, preset["orchard"]
+    if seq["trajectory"] == "row":
+        return alley_views(trng, seq, orc, fruits, occluders, assets, inputs.views)
+    ripe = set(kinds.classes.obj_ids_of("ripe")) if "ripe" in kinds.names else set()
+    return approach_views(trng, seq, orc, preset["camera"], inputs, assets, fruits, occluders, ripe,
+                          inputs.views, scene_index)
 
 
 def _hedgerow(trng, preset, assets, gen, fruits, occluders, tag, spacing, row, r_main):
