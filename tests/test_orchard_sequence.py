@@ -131,3 +131,20 @@ def test_track_from_gt_and_tracking_eval_on_an_orchard_approach(approach, tmp_pa
     assert main(["eval", "tracking", str(out), "--dataset", str(approach), "--split", "train_pbr", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)["overall"]
     assert rep["num_false_positives"] == 0 and 0 < rep["idf1"] <= 1  # exact GT boxes: no false track
+
+
+def test_an_approach_without_ripe_fruit_is_one_clear_error(tmp_path):
+    from hwangmod.core.errors import HwangmodError
+    from hwangmod.farm.job import load_job
+    from hwangmod.scene.assets import load_assets
+    from hwangmod.scene.presets import load_preset
+    from hwangmod.scene.sampler import sample_scene
+
+    preset = (REPO / "scenes" / "orchard.toml").read_text().replace(
+        'classes = ["ripe", "unripe"]\nclass_weights = [0.6, 0.4]', 'classes = ["unripe"]\nclass_weights = [1.0]')
+    (tmp_path / "green.toml").write_text(preset)
+    job = load_job(write_job(tmp_path, "g", views=4, extra='[sequence]\nenabled = true\ntrajectory = "approach"\n'))
+    j = job.job
+    assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
+    with pytest.raises(HwangmodError, match="no ripe fruit on the tree to approach"):
+        sample_scene(load_preset(tmp_path / "green.toml"), job.sampling(), assets, 0)
