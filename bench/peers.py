@@ -55,15 +55,19 @@ def peer_python(peers: Path) -> tuple[Path | None, str]:
         return None, f"no BlenderProc checkout at {bp}"
     if not py.exists():
         return None, f"no peer venv at {peers / 'venv'} (python -m venv it, then pip install bpy==4.2.0 -e {bp})"
-    code = "import blenderproc, bpy; print(bpy.app.version_string)"
+    # os._exit: bpy 4.2 as a module may crash while the interpreter tears down (after the answer is out)
+    code = "import os, sys, blenderproc, bpy; print('bpy', bpy.app.version_string); sys.stdout.flush(); os._exit(0)"
     try:
         p = subprocess.run([str(py), "-c", code], capture_output=True, text=True, timeout=300, cwd=peers,
                            env=dict(os.environ, USE_EXTERNAL_BPY_MODULE="1", PYTHONPATH=str(bp)))
     except (OSError, subprocess.TimeoutExpired) as exc:
         return None, f"{py} cannot run ({exc})"
     if p.returncode != 0:
-        last = (p.stderr.strip().splitlines() or ["no output"])[-1]
+        last = (p.stderr.strip().splitlines() or [f"exit code {p.returncode}"])[-1]
         return None, f"BlenderProc does not import in {peers / 'venv'}: {last}"
+    version = p.stdout.split("bpy ", 1)[-1].strip()
+    if not version.startswith("4.2"):
+        return None, f"the peer venv's bpy is {version!r}, BlenderProc main wants 4.2 (pip install bpy==4.2.0)"
     return py, ""
 
 

@@ -15,6 +15,13 @@ pattern is fixed to the fruit and differs per instance through ``appearance["pee
   a dark sooty-mould smudge (``sooty_mould``).
 * Calyx and stem: a five-pointed dark-green star of radius ``calyx_mm`` around the +Z pole, with a
   brown-green stem stub at its centre.
+
+Cost (issue 31): the tree is split by two Mix Shader nodes whose factor is exactly 0 or 1, so Cycles skips
+the nodes only the unused branch needs. The calyx/stem maths run only in a cap of radius ``calyx_mm`` + 3 mm
+around the pole (outside it they are exactly 0, so camera rays shade bit for bit as one tree would), and
+the micro-relief bump (three evaluations of the gland voronoi and the fine noise per hit) and the calyx
+run only for camera rays: indirect bounces that hit a fruit see its colour, blemishes and roughness on the
+smooth normal. Measured on the issue's volume job: the peel cost ~20 % of the CPU time per image before.
 """
 
 from __future__ import annotations
@@ -31,6 +38,17 @@ SCAR_RGB = (0.50, 0.42, 0.28)
 SOOTY_RGB = (0.035, 0.035, 0.03)
 CALYX_RGB = (0.07, 0.16, 0.03)
 STEM_RGB = (0.20, 0.17, 0.07)
+BUMP_DISTANCE_M = 0.0003
+# The calyx/stem branch covers the calyx radius plus this margin (m), so the bump's offset lookups near the
+# star's rim (a fraction of a pixel footprint) stay inside the branch that computes the calyx.
+CAP_MARGIN_M = 0.003
+# Non-camera rays (indirect bounces) see the peel's colour and roughness without the micro-relief bump and
+# the calyx: the bump costs three evaluations of the gland pattern per hit, and neither shows in
+# indirect light. Camera rays are shaded exactly as without the branch.
+DETAIL_FOR_CAMERA_RAYS_ONLY = True
+# The oil-gland relief: "analytic" tilts the normal by the voronoi's gradient in closed form (one voronoi
+# evaluation per hit), "bump" feeds the voronoi distance into the Bump node (three evaluations).
+GLAND_NORMAL = "analytic"
 DEFAULTS = {"ripeness": None, "peel_seed": 0.0, "gland_mm": 1.0, "blemish": 0.0, "wind_scar": 0.0,
             "sooty_mould": 0.0, "calyx_mm": 4.5}
 
@@ -97,6 +115,61 @@ class _Tree:
         ins[1].default_value = (*rgb, 1.0)
         return [s for s in n.outputs if s.type == "RGBA"][0]
 
+    def bump(self, height, strength, normal=None):
+        """The bump normal of ``height`` (BUMP_DISTANCE_M m of relief per unit, Cycles' Bump node) on
+        ``normal`` (socket; default the shading normal)."""
+        n = self.node("ShaderNodeBump", Strength=strength, Distance=BUMP_DISTANCE_M)
+        self.link(height, n.inputs["Height"])
+        if normal is not None:
+            self.link(normal, n.inputs["Normal"])
+        return n.outputs["Normal"]
+
+    def vmath(self, op, a, b=None, scale=None):
+        n = self.nt.nodes.new("ShaderNodeVectorMath")
+        n.operation = op
+        for i, x in enumerate((a, b)):
+            if x is not None:
+                self.link(x, n.inputs[i])
+        if scale is not None:
+            self.link(scale, n.inputs["Scale"]) if not isinstance(scale, (int, float)) else \
+                setattr(n.inputs["Scale"], "default_value", float(scale))
+        return n.outputs["Value" if op == "DOT_PRODUCT" else "Vector"]
+
+    def gland_normal(self, p, vor, grad, strength):
+        """The shading normal tilted by the height ``grad`` x |p - nearest cell point| (per m) as Cycles'
+        Bump node of that height would tilt it (N' = normalize(N - BUMP_DISTANCE_M x surface gradient),
+        blended by ``strength``), from the gradient in closed form: the voronoi is evaluated once, not at
+        the bump's three points. The gradient is radial from the cell point, turned object -> world (fruit
+        matrices are rotations) and projected onto the tangent plane."""
+        d = self.vmath("NORMALIZE", self.vmath("SUBTRACT", p, vor.outputs["Position"]))
+        tr = self.nt.nodes.new("ShaderNodeVectorTransform")
+        tr.vector_type, tr.convert_from, tr.convert_to = "VECTOR", "OBJECT", "WORLD"
+        self.link(d, tr.inputs["Vector"])
+        n = self.node("ShaderNodeNewGeometry").outputs["Normal"]
+        g = tr.outputs["Vector"]
+        g_t = self.vmath("SUBTRACT", g, self.vmath("SCALE", n, scale=self.vmath("DOT_PRODUCT", g, n)))
+        tilted = self.vmath("NORMALIZE", self.vmath("SUBTRACT", n, self.vmath("SCALE", g_t, scale=BUMP_DISTANCE_M * grad)))
+        return self.vmath("NORMALIZE", self.vmath("ADD", self.vmath("SCALE", tilted, scale=strength),
+                                                  self.vmath("SCALE", n, scale=1.0 - strength)))
+
+    def bsdf(self, color, rough, normal=None):
+        """A principled BSDF of base colour ``color`` and roughness ``rough`` (sockets), optional normal."""
+        n = self.node("ShaderNodeBsdfPrincipled")
+        self.link(color, n.inputs["Base Color"])
+        self.link(rough, n.inputs["Roughness"])
+        if normal is not None:
+            self.link(normal, n.inputs["Normal"])
+        return n.outputs["BSDF"]
+
+    def mix_shader(self, fac, a, b):
+        """Shader ``a`` where ``fac`` is 0, ``b`` where it is 1: Cycles evaluates the nodes only one branch
+        uses just where that branch's weight is non-zero."""
+        n = self.node("ShaderNodeMixShader")
+        self.link(fac, n.inputs["Fac"])
+        self.link(a, n.inputs[1])
+        self.link(b, n.inputs[2])
+        return n.outputs["Shader"]
+
     def noise(self, vec, scale, detail=2.0):
         n = self.node("ShaderNodeTexNoise", Scale=scale, Detail=detail)
         self.link(vec, n.inputs["Vector"])
@@ -149,32 +222,41 @@ def build(nt, out, app: dict) -> None:
         soot = t.smooth(t.noise(p, 18.0, 5.0), 0.5, 0.7, 0.0, a["sooty_mould"])
         color = t.mix(soot, color, SOOTY_RGB)
         rough = t.math("ADD", rough, t.math("MULTIPLY", soot, 0.35))
-    # calyx: five-pointed star around the +Z pole (object coordinates without the texture shift)
+    # Shader branches (Mix Shader with a 0/1 factor: Cycles skips the nodes only the other branch uses):
+    # the calyx and stem are evaluated only in a cap around the +Z pole, the micro-relief bump only for
+    # camera rays (see :data:`DETAIL_FOR_CAMERA_RAYS_ONLY`).
     xyz = t.node("ShaderNodeSeparateXYZ")
     t.link(coord, xyz.inputs[0])
-    rho = t.math("SQRT", t.math("ADD", t.math("MULTIPLY", xyz.outputs[0], xyz.outputs[0]),
-                                t.math("MULTIPLY", xyz.outputs[1], xyz.outputs[1])))
+    rho2 = t.math("ADD", t.math("MULTIPLY", xyz.outputs[0], xyz.outputs[0]),
+                  t.math("MULTIPLY", xyz.outputs[1], xyz.outputs[1]))
+    top = t.math("GREATER_THAN", xyz.outputs[2], 0.0)
+    cap_r = a["calyx_mm"] * M_PER_MM + CAP_MARGIN_M  # calyx and stem are exactly 0 beyond calyx_mm
+    in_cap = t.math("MULTIPLY", t.math("LESS_THAN", rho2, cap_r * cap_r), top)
+    # calyx: five-pointed star around the +Z pole (object coordinates without the texture shift)
+    rho = t.math("SQRT", rho2)
     phi = t.math("ARCTAN2", xyz.outputs[1], xyz.outputs[0])
     lobes = t.math("ABSOLUTE", t.math("COSINE", t.math("MULTIPLY", phi, 2.5)))
     star_r = t.math("MULTIPLY", t.math("ADD", t.math("MULTIPLY", lobes, 0.45), 0.55), a["calyx_mm"] * M_PER_MM)
-    top = t.math("GREATER_THAN", xyz.outputs[2], 0.0)
     rel = t.math("DIVIDE", rho, star_r)
     calyx = t.math("MULTIPLY", t.smooth(rel, 0.85, 1.0, 1.0, 0.0), top)
     stem = t.math("MULTIPLY", t.smooth(rho, 0.30 * a["calyx_mm"] * M_PER_MM, 0.38 * a["calyx_mm"] * M_PER_MM,
                                        1.0, 0.0), top)
-    color = t.mix(calyx, color, CALYX_RGB)
-    color = t.mix(stem, color, STEM_RGB)
-    rough = t.math("ADD", rough, t.math("MULTIPLY", calyx, 0.2), clamp=True)
+    cap_color = t.mix(stem, t.mix(calyx, color, CALYX_RGB), STEM_RGB)
+    cap_rough = t.math("ADD", rough, t.math("MULTIPLY", calyx, 0.2), clamp=True)
+    body_rough = t.math("ADD", rough, 0.0, clamp=True)  # the cap's value where calyx = 0, bit for bit
     # micro-relief: oil-gland cells (voronoi distance: pits at the cell centres) + fine noise
     vor = t.node("ShaderNodeTexVoronoi", Scale=1.0 / (a["gland_mm"] * M_PER_MM))
     t.link(p, vor.inputs["Vector"])
-    height = t.math("ADD", t.math("MULTIPLY", vor.outputs["Distance"], 0.7),
-                    t.math("MULTIPLY", t.noise(p, 900.0), 0.3))
-    height = t.math("ADD", height, t.math("MULTIPLY", calyx, 0.4))
-    bump = t.node("ShaderNodeBump", Strength=min(1.0, a["bump"] + 0.15), Distance=0.0003)
-    t.link(height, bump.inputs["Height"])
-    bsdf = t.node("ShaderNodeBsdfPrincipled")
-    t.link(color, bsdf.inputs["Base Color"])
-    t.link(rough, bsdf.inputs["Roughness"])
-    t.link(bump.outputs["Normal"], bsdf.inputs["Normal"])
-    t.link(bsdf.outputs["BSDF"], out.inputs["Surface"])
+    strength = min(1.0, a["bump"] + 0.15)
+    fine = t.math("MULTIPLY", t.noise(p, 900.0), 0.3)
+    if GLAND_NORMAL == "analytic":
+        height, normal = fine, t.gland_normal(p, vor, 0.7 / (a["gland_mm"] * M_PER_MM), strength)
+    else:
+        height, normal = t.math("ADD", t.math("MULTIPLY", vor.outputs["Distance"], 0.7), fine), None
+    body = t.bsdf(color, body_rough, t.bump(height, strength, normal))
+    cap = t.bsdf(cap_color, cap_rough, t.bump(t.math("ADD", height, t.math("MULTIPLY", calyx, 0.4)), strength, normal))
+    shader = t.mix_shader(in_cap, body, cap)
+    if DETAIL_FOR_CAMERA_RAYS_ONLY:
+        path = t.node("ShaderNodeLightPath")
+        shader = t.mix_shader(path.outputs["Is Camera Ray"], t.bsdf(color, body_rough), shader)
+    t.link(shader, out.inputs["Surface"])
