@@ -39,7 +39,7 @@ deps:
 	fi
 
 test: $(STAMP)
-	@echo "== running the test suite (pytest; about 6 minutes on 2 cores)"
+	@echo "== running the test suite (pytest; about 10 minutes on 2 cores)"
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
 lint: $(STAMP)
