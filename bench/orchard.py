@@ -17,7 +17,15 @@ CPU seconds, ``--runs`` runs, then each scene's first render at ``--width`` x ``
 Cycles (``--cycles``): one fresh process per preset runs ``render_job`` on ``--scenes`` scenes x ``--views``
 views at ``--width`` x ``--height``, ``--samples`` spp (adaptive sampling off, no denoiser, 4 bounces),
 and reports its stages per image: build, render, annotate+write.
+Cost per image (``--cost``, issue 28 item 4): ``--runs`` fresh ``render_job`` processes per preset (``--preset``
+and ``--baseline``), each rendering job scene ``--scene-index`` x 1 view at ``--width`` x ``--height`` (640x480)
+at the preset's own [render] quality (the job sets no quality key), job seed 1. Per run: the process's CPU
+seconds (user + system, wait4: robust to a shared machine), wall seconds, peak RSS (MiB), the load average
+before, the pipeline's stages (CPU s: sample, build, render, annotate, write) and, inside the RGB render,
+Cycles' phases from its ``render_stats`` messages (wall s: sync + BVH until the first sample, the samples +
+OIDN, saving). ``--variant KEY=VALUE`` (repeatable, ``section.key``) overrides the preset's TOML.
 Run: .venv/bin/python bench/orchard.py [--runs 3 --scenes 4] [--build] [--cycles --width 320 --height 240 --samples 32]
+     .venv/bin/python bench/orchard.py --cost --width 640 --height 480 [--preset orchard --baseline orchard_young]
 """
 
 from __future__ import annotations
@@ -33,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _common import report, spread  # noqa: E402
+from _common import report, run_measured, spread  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -197,6 +205,98 @@ def cycles(args, tmp: Path) -> list[dict]:
     return rows
 
 
+COST = r"""
+import json, os, sys, time
+import bpy
+from hwangmod.farm.runner import render_job
+log, keep = [], bpy.app.handlers.persistent  # persistent: the engine's factory reset keeps them
+bpy.app.handlers.render_stats.append(keep(lambda text, *a: log.append((time.perf_counter(), text))))
+bpy.app.handlers.render_pre.append(keep(lambda *a: log.append((time.perf_counter(), "render_pre"))))
+bpy.app.handlers.render_post.append(keep(lambda *a: log.append((time.perf_counter(), "render_post"))))
+s = render_job(sys.argv[1], progress=False, scene_indices=[int(sys.argv[2])])
+print("BENCH_JSON " + json.dumps({"images": s.images, "stages": dict(s.stages), "stages_cpu": dict(s.stages_cpu),
+                                  "log": log, "device": s.device, "failed": s.scenes_failed}))
+"""
+
+
+def _phases(log) -> dict:
+    """Wall seconds of the RGB render's phases from its render_stats log: ``sync+bvh`` (render_pre to the
+    first "Sample 0/N"), ``samples+denoise`` (to "Finished"), ``save`` (to render_post)."""
+    renders, cur = [], None
+    for t, text in log:
+        if text == "render_pre":
+            cur = {"pre": t}
+            renders.append(cur)
+        elif cur is not None and "Sample 0/" in text and "s0" not in cur:
+            cur["s0"] = t
+        elif cur is not None and text.endswith("Finished"):
+            cur["fin"] = t
+        elif cur is not None and text == "render_post":
+            cur["post"] = t
+    r = max(renders, key=lambda c: c.get("post", 0) - c["pre"])  # the RGB render (the label render: 1 spp)
+    return {"sync+bvh": r["s0"] - r["pre"], "samples+denoise": r["fin"] - r["s0"], "save": r["post"] - r["fin"]}
+
+
+def _preset_variant(name: str, tmp: Path, variants) -> Path:
+    """scenes/<name>.toml with ``section.key=value`` overrides, written into ``tmp`` (or the file itself)."""
+    path = REPO / "scenes" / f"{name}.toml"
+    if not variants:
+        return path
+    lines = path.read_text().splitlines()
+    for v in variants:
+        dotted, value = v.split("=", 1)
+        section, key = dotted.rsplit(".", 1)
+        head = lines.index(f"[{section}]")
+        end = next((i for i in range(head + 1, len(lines)) if lines[i].startswith("[")), len(lines))
+        at = next((i for i in range(head + 1, end) if lines[i].split("=")[0].strip() == key), None)
+        if at is None:
+            lines.insert(head + 1, f"{key} = {value}")
+        else:
+            lines[at] = f"{key} = {value}"
+    out = tmp / f"{name}_variant.toml"
+    out.write_text("\n".join(lines) + "\n")
+    return out
+
+
+def cost(args, tmp: Path) -> tuple[list[dict], dict]:
+    """--cost: per preset, ``--runs`` fresh processes rendering one view at the preset's own quality."""
+    import os
+
+    from hwangmod.farm.job import job_toml
+
+    presets = [args.preset] + ([args.baseline] if args.baseline else [])
+    rows, raw = [], {}
+    for preset in presets:
+        scene = _preset_variant(preset, tmp, args.variant if preset == args.preset else [])
+        runs = []
+        for r in range(args.runs):
+            job = tmp / f"cost-{preset}-{r}.toml"
+            job.write_text(job_toml(
+                job={"name": f"cost-{preset}", "scenes": args.scene_index + 1, "views": 1, "seed": 1, "scene": scene,
+                     "output": tmp / f"out-{preset}-{r}", "models": REPO / "meshes" / "models",
+                     "occluders": REPO / "meshes" / "occluders"},
+                render={"width": args.width, "height": args.height}))
+            load = os.getloadavg()[0]
+            m = run_measured([sys.executable, "-c", COST, job, args.scene_index], cwd=REPO)
+            if m["rc"] != 0:
+                raise SystemExit(f"{preset}: render failed: {m['stderr'][-2000:]}")
+            doc = json.loads(next(x for x in m["stdout"].splitlines() if x.startswith("BENCH_JSON "))[11:])
+            run = {"cpu_s": m["cpu_s"], "wall_s": m["wall_s"], "peak_rss_mb": m["peak_rss_mb"], "load1_before": load,
+                   "stages_cpu": doc["stages_cpu"], "stages_wall": doc["stages"], "phases_wall": _phases(doc["log"])}
+            runs.append(run)
+            print(preset, r, json.dumps(run), flush=True)
+        raw[preset] = runs
+        rows.append(_row(f"{preset}: process CPU s", [x["cpu_s"] for x in runs], ".1f"))
+        rows.append(_row(f"{preset}: process wall s", [x["wall_s"] for x in runs], ".1f"))
+        rows.append(_row(f"{preset}: peak RSS MiB", [x["peak_rss_mb"] for x in runs], ".0f"))
+        rows.append(_row(f"{preset}: load average (1 min) before", [x["load1_before"] for x in runs], ".2f"))
+        for st in ("sample", "build", "render", "annotate", "write"):
+            rows.append(_row(f"{preset}: stage {st} CPU s", [x["stages_cpu"].get(st, 0.0) for x in runs], ".2f"))
+        for ph in ("sync+bvh", "samples+denoise", "save"):
+            rows.append(_row(f"{preset}: RGB render {ph} wall s", [x["phases_wall"][ph] for x in runs], ".2f"))
+    return rows, raw
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", type=int, default=4)
@@ -207,12 +307,23 @@ def main():
     ap.add_argument("--preset", default="orchard", help="a scenes/*.toml orchard preset, e.g. orchard_hedgerow")
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--cycles", action="store_true")
+    ap.add_argument("--cost", action="store_true", help="one view per process at the preset's own quality")
+    ap.add_argument("--baseline", default=None, help="--cost: a second preset (default: the sapling orchard)")
+    ap.add_argument("--scene-index", type=int, default=0, help="--cost: the job scene rendered")
+    ap.add_argument("--variant", action="append", default=[], help="--cost: section.key=value for --preset")
+    ap.add_argument("--tag", default="", help="--cost: suffix of the results file")
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--samples", type=int, default=32)
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
-        if args.cycles:
+        if args.cost:
+            if args.baseline is None:
+                args.baseline = "orchard_young" if (REPO / "scenes" / "orchard_young.toml").exists() else "orchard"
+                args.baseline = None if args.baseline == args.preset else args.baseline
+            rows, raw = cost(args, Path(d))
+            report(f"{args.preset}_cost_{args.width}x{args.height}{args.tag}", rows, {**vars(args), "raw": raw})
+        elif args.cycles:
             report(f"orchard_cycles_{args.width}x{args.height}", cycles(args, Path(d)), vars(args))
         elif args.build:
             name = f"{args.preset}_build" + ("_instanced" if args.instanced else "") + (f"_ld{args.leaf_density:g}" if args.leaf_density else "")

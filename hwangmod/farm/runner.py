@@ -116,6 +116,9 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
         bk.write_job_record(spec)  # what merge needs to finalise this folder's scenes elsewhere
         engine = renderer if renderer is not None else create_engine(spec.render)
         bar = _progress(len(todo) * j["views"], progress)
+        hooked = progress and hasattr(engine, "on_progress")  # progress within an image (Cycles: samples)
+        if hooked:
+            engine.on_progress = bar.within
         marker = bk.ProgressMarker(root, split)
         where = {"scene": None}
         message = lambda: (f"interrupted{' in scene ' + str(where['scene']) if where['scene'] is not None else ''}; "
@@ -152,6 +155,8 @@ def render_job(job, out=None, scenes=None, seed=None, progress=True, scene_indic
                         on_scene_done(k, summ)
         finally:
             marker.close()
+            if hooked:
+                engine.on_progress = None
             if renderer is None:
                 engine.close()
         bar.close()
@@ -194,9 +199,38 @@ class _NoBar:
         pass
 
 
-def _progress(total, enabled):
-    if not enabled:
-        return _NoBar()
-    from tqdm import tqdm
+class ImageBar:
+    """The render progress bar, in images: whole images done (``update(n)``: the runner, per scene) plus
+    the share of the scene's image in progress that the engine reports (``within(view, done, total,
+    status)``: Cycles' samples, see :func:`hwangmod.render.blender._render_stats`), so it moves during a
+    long render and shows Cycles' status ("view 1: Sample 17/64", "view 0: Updating Scene BVH")."""
 
-    return tqdm(total=total, unit="img", desc="render", file=sys.stderr, dynamic_ncols=True)
+    FORMAT = "{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total_fmt} img [{elapsed}<{remaining}{postfix}]"
+
+    def __init__(self, total, file=None):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="img", desc="render", file=file or sys.stderr, dynamic_ncols=True,
+                        bar_format=self.FORMAT)
+        self.done = 0  # whole images of finished scenes
+
+    def _to(self, n: float) -> None:
+        n = min(float(n), float(self.bar.total))
+        if n != self.bar.n:
+            self.bar.update(n - self.bar.n)
+
+    def update(self, n: int) -> None:
+        self.done += n
+        self._to(self.done)
+        self.bar.set_postfix_str("")
+
+    def within(self, view: int, done: int, total: int, status: str) -> None:
+        self._to(self.done + view + (done / total if total > 0 else 0.0))
+        self.bar.set_postfix_str(f"view {view}: {status}")
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _progress(total, enabled):
+    return ImageBar(total) if enabled else _NoBar()

@@ -9,8 +9,10 @@ rotations). Index pass: the ids of :mod:`hwangmod.scene.spec` (fruit ``FRUIT_ID0
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +90,10 @@ class BlenderRenderer:
         self.label_seconds = 0.0  # time spent in label renders so far (the runner reports it as a stage)
         self._device_choice = render_cfg.get("device", "auto")  # after the first scene: the device found
         self.device = ""
+        # on_progress(view, samples_done, samples_total, status): called during each RGB render from Cycles'
+        # status messages (see _render_stats); view counts this scene's renders from 0. None: no hook at all
+        self.on_progress = None
+        self._view_no = -1
 
     def _settings(self, which: str) -> None:
         """Switch the built scene between the RGB render (the job's samples, filter, denoiser, bounces) and
@@ -174,6 +180,7 @@ class BlenderRenderer:
     def build(self, spec: SceneSpec, assets) -> None:
         bpy = self.bpy
         sc = self._reset()
+        self._view_no = -1
         for i, f in enumerate(spec["fruits"]):
             shape = assets.models[f["obj_id"]]
             me = self._mesh(shape.name, shape.mesh)
@@ -229,6 +236,7 @@ class BlenderRenderer:
         M[:3, 3] *= M_PER_MM
         self.cam.matrix_world = Matrix(M.tolist())
         sc.cycles.seed = int(view["cycles_seed"])
+        self._view_no += 1
         passes = self._render(RGB)
         if self.label_pass:  # the labels of a pixel-centre render, the RGB of the filtered one
             t = time.perf_counter()
@@ -242,9 +250,44 @@ class BlenderRenderer:
             self._settings(which)
         path = Path(self._tmp.name) / f"{which}.exr"
         self.bpy.context.scene.render.filepath = str(path)
-        with _quiet_stdout():
+        hook = self.on_progress if which == RGB else None
+        with _quiet_stdout(), _render_stats(self.bpy, hook, self._view_no, self.bpy.context.scene.cycles.samples):
             self.bpy.ops.render.render(write_still=True)
         return read_passes(path)
+
+
+SAMPLE_RE = re.compile(r"\bSample (\d+)/(\d+)")
+
+
+@contextmanager
+def _render_stats(bpy, hook, view: int, samples: int):
+    """Report one render's progress to ``hook(view, samples_done, samples_total, status)`` (nothing when
+    ``hook`` is None). Source: ``bpy.app.handlers.render_stats``, which Cycles (bpy 5.0.1, background)
+    calls with each status line, "Mem: 12M | Updating Scene BVH | Building BVH" while it syncs and builds,
+    then "Remaining: 00:41.2 | Mem: 90M | Sample 17/64" while it samples, "... | Finished" at the end;
+    ``status`` is the line without its "Remaining"/"Mem" fields. In background mode Cycles updates its
+    status rarely (after the first sample, then every ~30 s of sampling, then at the last sample), so
+    expect few sample updates per image. The handler only reads: the rendered pixels do not change."""
+    if hook is None:
+        yield
+        return
+    last = [0]
+
+    def on_stats(text, *_):
+        parts = [x.strip() for x in str(text).split("|")]
+        status = " | ".join(x for x in parts if not x.startswith(("Mem:", "Remaining:", "Time:"))) or parts[-1]
+        m = SAMPLE_RE.search(str(text))
+        if m:
+            last[0] = int(m.group(1))
+        hook(view, last[0], int(m.group(2)) if m else samples, status)
+
+    handlers = bpy.app.handlers.render_stats
+    handlers.append(on_stats)
+    try:
+        yield
+    finally:
+        if on_stats in handlers:
+            handlers.remove(on_stats)
 
 
 class _quiet_stdout:
