@@ -8,9 +8,9 @@ Phases, each a subprocess with a hard time limit (and the whole run capped at ``
 * ``render_probe``: ``hwangmod render`` of one scene (2 views, 640x480, 32 spp) with ``[render] device =
   "optix"``, then ``"cuda"`` if OptiX is refused: the Cycles device found (the render summary's "on ...")
   and what a full-size view costs there; it also fills the driver's kernel cache before the e2e renders.
-* ``cpu_reference``: a tiny plain CPU ``hwangmod e2e`` (raster engine, 1 scene, 1 step): the real CPU report
+* ``cpu_reference``: a tiny plain CPU ``hwangmod e2e`` (raster, volume, 1 scene, 1 step): the real CPU report
   whose keys the GPU report must have (``--reference REPORT.json`` gives one instead).
-* ``e2e``: ``hwangmod e2e --device cuda --preset orchard --scenes 40 --steps 1000`` (Cycles with ``[render]
+* ``e2e``: ``hwangmod e2e --device cuda --preset orchard --scenes 30 --steps 800`` (Cycles with ``[render]
   device`` auto, which takes OptiX, then CUDA, as the probe found them).
 * ``paper_train``: ``hwangmod train OUT/e2e/train --preset paper --input rgbd --device cuda`` (phi 0 at a
   512 px long side, 80/20 by scene), stopped by its own budget (``--paper-budget-min``).
@@ -49,10 +49,10 @@ EXIT_OK, EXIT_INPUT, EXIT_NO_GPU, EXIT_PHASE, EXIT_CHECK = 0, 2, 3, 4, 5
 NESTED = ("stem_axis_err_deg", "t_err_mm", "stem_axis_err_deg_multi", "t_err_mm_multi", "populations", "cpu_s",
           "load_average", "wall_s")
 # per phase: the hard limit in s on a GPU (sums to 590 with the 2 predicts and 2 evals) and in --cpu-smoke
-LIMITS = {"gpu_check": (20, 60), "render_probe": (90, 120), "cpu_reference": (60, 120), "e2e": (270, 180),
-          "paper_train": (90, 90), "paper_predict": (15, 60), "paper_eval": (15, 60)}
+LIMITS = {"gpu_check": (20, 60), "render_probe": (80, 120), "cpu_reference": (45, 120), "e2e": (285, 180),
+          "paper_train": (100, 90), "paper_predict": (15, 60), "paper_eval": (15, 60)}
 SETTINGS = {  # what each mode runs; docs/gpu.md says why these sizes
-    "gpu": {"preset": "orchard", "scenes": 40, "steps": 1000, "threads": 4, "paper_epochs": 200,
+    "gpu": {"preset": "orchard", "scenes": 30, "steps": 800, "threads": 4, "paper_epochs": 200,
             "paper_budget_min": 1.0, "long_side": 512, "probe": (640, 480, 32), "limit_s": 590},
     "cpu-smoke": {"preset": "volume", "scenes": 2, "steps": 2, "threads": 1, "paper_epochs": 1,
                   "paper_budget_min": 0.5, "long_side": 96, "probe": (96, 72, 4), "limit_s": 600},
@@ -125,6 +125,9 @@ class Phases:
             r["status"] = "ok"
         self._write_logs(name)
         return r
+
+    def skip(self, name: str, why: str) -> None:
+        self.rec[name] = {"status": "skipped", "limit_s": 0.0, "message": f"{name}: skipped, {why}"}
 
     def _write_logs(self, name: str) -> None:
         if self.logs is not None:
@@ -279,8 +282,10 @@ def main(argv=None) -> int:
     e2e_out = out / "e2e"
     base = ["e2e", "--preset", s["preset"], "--seed", a.seed, "--json"]
     if ref_path is None:
-        ph.run("cpu_reference", [*hw, *base, "--out", out / "cpu-reference", "--device", "cpu", "--engine", "raster",
-                                 "--scenes", 1, "--steps", 1, "--threads", 1])
+        # the volume preset: the cheapest multi-fruit scenes; the report's keys do not depend on the preset
+        ph.run("cpu_reference", [*hw, "e2e", "--preset", "volume", "--seed", a.seed, "--json", "--out",
+                                 out / "cpu-reference", "--device", "cpu", "--engine", "raster", "--scenes", 1,
+                                 "--steps", 1, "--threads", 1])
         ref_path = out / "cpu-reference" / "report.json"
     smoke_args = ["--engine", "raster"] if smoke else []
     r = ph.run("e2e", [*hw, *base, "--out", e2e_out, "--device", dev, "--scenes", s["scenes"], "--steps", s["steps"],
@@ -290,37 +295,9 @@ def main(argv=None) -> int:
     ref = json.loads(ref_path.read_text()) if ref_path.is_file() else None
     summary["keys"] = {"reference": str(ref_path), **(key_diff(rep, ref) if ref and rep else {})}
 
-    summary["paper"] = paper = {}
-    if r["status"] == "ok":
-        run = out / "paper"
-        r = ph.run("paper_train", [*hw, "train", e2e_out / "train", "--preset", "paper", "--input", "rgbd",
-                                   "--device", dev, "--long-side", s["long_side"], "--epochs", s["paper_epochs"],
-                                   "--budget-min", s["paper_budget_min"], "--threads", s["threads"], "--out", run])
-        m = TRAINED.search(r.get("stdout", ""))
-        if m:
-            paper.update(device=m[1], train_images=int(m[2]), network_input=[int(m[3]), int(m[4])], input=m[5],
-                         held_out_images=int(m[6] or 0))
-        if (run / "history.json").is_file():
-            hist = json.loads((run / "history.json").read_text())
-            paper.update(epochs=len(hist), steps=hist[-1]["step"] if hist else 0,
-                         final_loss=hist[-1]["loss"] if hist else None, val_loss=hist[-1].get("val_loss") if hist else None)
-        if r["status"] == "ok":
-            for part in ("single", "multi"):
-                csv = run / f"test-{part}.csv"
-                r = ph.run(f"paper_predict_{part}", [*hw, "predict", run, e2e_out / f"test-{part}", "--split", "test",
-                                                     "--out", csv, "--device", dev, "--threads", s["threads"]],
-                           "paper_predict")
-                pm = PREDICTED.search(r.get("stdout", ""))
-                cell = paper[f"test-{part}"] = {"detections": int(pm[1]), "images": int(pm[2]), "fps": float(pm[3])} if pm else {}
-                if r["status"] != "ok":
-                    continue
-                r = ph.run(f"paper_eval_{part}", [*hw, "eval", "poses", csv, "--dataset", e2e_out / f"test-{part}",
-                                                  "--split", "test", "--json", "--no-vsd"], "paper_eval")
-                if r["status"] == "ok":
-                    ev = json.loads(r["stdout"])
-                    cell.update({"ADD-S@10%": 100 * ev["accuracy"]["mean"]["ADD-S"],
-                                 "instances": ev["accuracy"]["mean"]["instances"], "bop19": ev["bop19"],
-                                 "stem_axis_err_deg": ev["stem_axis_err_deg"], "t_err_mm": ev["t_err_mm"]})
+    summary["paper"] = run_paper(ph, hw, s, dev, e2e_out, out / "paper") if r["status"] == "ok" else {}
+    if r["status"] != "ok":
+        ph.skip("paper", "the e2e did not finish (its train and test sets are the paper phases' data)")
     summary["checks"] = checks(summary, dev, s, smoke)
     summary["phases"] = ph.public()
     summary["cpu_s"] = {k: v["cpu_s"] for k, v in summary["phases"].items() if "cpu_s" in v}
@@ -340,6 +317,50 @@ def main(argv=None) -> int:
     for msg in bad_phase:
         print(f"gpu_proof: {msg}", file=sys.stderr)
     return code
+
+
+def pooled_adds(accuracy: dict) -> dict:
+    """``eval poses``' per-class table -> {"ADD-S@10%" (percent, pooled over instances like the e2e's headline,
+    not the mean of the class rates), "instances"}."""
+    cls = [v for k, v in accuracy.items() if k != "mean"]
+    n = sum(v["instances"] for v in cls)
+    return {"ADD-S@10%": sum(v["ADD-S"] * v["instances"] for v in cls) / n if n else 0.0, "instances": n}
+
+
+def run_paper(ph: Phases, hw: list, s: dict, dev: str, e2e_out: Path, run: Path) -> dict:
+    """``train --preset paper`` on the e2e's training set, then ``predict`` and ``eval poses`` on its two test
+    sets -> {device, network_input, train_images, held_out_images, epochs, steps, losses, test-single, test-multi}."""
+    paper = {}
+    r = ph.run("paper_train", [*hw, "train", e2e_out / "train", "--preset", "paper", "--input", "rgbd",
+                               "--device", dev, "--long-side", s["long_side"], "--epochs", s["paper_epochs"],
+                               "--budget-min", s["paper_budget_min"], "--threads", s["threads"], "--out", run])
+    m = TRAINED.search(r.get("stdout", ""))
+    if m:
+        paper.update(device=m[1], train_images=int(m[2]), network_input=[int(m[3]), int(m[4])], input=m[5],
+                     held_out_images=int(m[6] or 0))
+    hist = json.loads((run / "history.json").read_text()) if (run / "history.json").is_file() else []
+    if hist:
+        paper.update(epochs=len(hist), steps=hist[-1]["step"], final_loss=hist[-1]["loss"],
+                     val_loss=hist[-1].get("val_loss"))
+    if r["status"] != "ok":
+        ph.skip("paper_predict", "paper_train did not finish")
+        return paper
+    for part in ("single", "multi"):
+        csv, data = run / f"test-{part}.csv", e2e_out / f"test-{part}"
+        r = ph.run(f"paper_predict_{part}", [*hw, "predict", run, data, "--split", "test", "--out", csv, "--device",
+                                             dev, "--threads", s["threads"]], "paper_predict")
+        pm = PREDICTED.search(r.get("stdout", ""))
+        cell = paper[f"test-{part}"] = {"detections": int(pm[1]), "images": int(pm[2]), "fps": float(pm[3])} if pm else {}
+        if r["status"] != "ok":
+            ph.skip(f"paper_eval_{part}", f"paper_predict_{part} did not finish")
+            continue
+        r = ph.run(f"paper_eval_{part}", [*hw, "eval", "poses", csv, "--dataset", data, "--split", "test", "--json",
+                                          "--no-vsd"], "paper_eval")
+        if r["status"] == "ok":
+            ev = json.loads(r["stdout"])
+            cell.update({**pooled_adds(ev["accuracy"]), "bop19": ev["bop19"],
+                         "stem_axis_err_deg": ev["stem_axis_err_deg"], "t_err_mm": ev["t_err_mm"]})
+    return paper
 
 
 def checks(summary: dict, dev: str, s: dict, smoke: bool) -> dict:

@@ -68,6 +68,14 @@ def test_key_diff_finds_missing_and_extra_keys():
     assert gpu_proof.key_diff(ref, ref) == {"missing": [], "extra": []}
 
 
+def test_paper_adds_is_pooled_over_instances():
+    # 3 of 4 ripe and 0 of 1 unripe pass: 60 % pooled (the class mean would be 37.5 %)
+    acc = {"ripe": {"ADD-S": 75.0, "instances": 4}, "unripe": {"ADD-S": 0.0, "instances": 1},
+           "mean": {"ADD-S": 37.5, "instances": 5}}
+    assert gpu_proof.pooled_adds(acc) == {"ADD-S@10%": 60.0, "instances": 5}
+    assert gpu_proof.pooled_adds({}) == {"ADD-S@10%": 0.0, "instances": 0}
+
+
 def test_render_summary_line_is_parsed_with_a_gpu_name():
     line = ("rendered 1 scenes (2 images) in 3.5 s (2057 images/h, on OPTIX (NVIDIA H100 80GB HBM3)), "
             "skipped 0 complete -> out/probe/train_pbr")
