@@ -281,6 +281,9 @@ def cost(args, tmp: Path) -> tuple[list[dict], dict]:
             if m["rc"] != 0:
                 raise SystemExit(f"{preset}: render failed: {m['stderr'][-2000:]}")
             doc = json.loads(next(x for x in m["stdout"].splitlines() if x.startswith("BENCH_JSON "))[11:])
+            if doc["failed"] or not doc["images"]:
+                why = [f.read_text() for f in (tmp / f"out-{preset}-{r}").rglob("failed/*.json")]
+                raise SystemExit(f"{preset}: the scene failed: {why}")
             run = {"cpu_s": m["cpu_s"], "wall_s": m["wall_s"], "peak_rss_mb": m["peak_rss_mb"], "load1_before": load,
                    "stages_cpu": doc["stages_cpu"], "stages_wall": doc["stages"], "phases_wall": _phases(doc["log"])}
             runs.append(run)

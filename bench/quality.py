@@ -34,6 +34,10 @@ times those settings on the same images, ``--timing-runs`` times each (interleav
 metrics): min / median / max s per image into bench/results/quality_timing.json. Use it to re-time the
 chosen default and its neighbours on an idle machine; the grid itself times each setting once.
 
+``--preset NAME`` is ``--presets NAME``; ``--tag T`` writes quality<T>.json, quality<T>_raw.json and
+docs/images/quality<T>.png instead (a preset measured apart from the shipped table, e.g. the hedgerow:
+``--preset orchard --tag _hedgerow``).
+
 Run: .venv/bin/python bench/quality.py [--presets volume,orchard] [--scenes 1] [--views 2]
      [--samples 8,16,32,64,128,256] [--adaptive 0,0.02] [--bounces 2,4] [--reference-spp 1024]
 """
@@ -311,13 +315,15 @@ def time_only(a) -> None:
                 rows.append({"preset": p, "samples": st[0], "adaptive": st[1], "bounces": st[2], "denoiser": st[3],
                              "measurements": sp["runs"], "min_s": sp["min"], "median_s": sp["median"], "max_s": sp["max"],
                              "images_per_hour": 3600 / sp["median"]})
-    report("quality_timing", rows, meta={"args": vars(a), "runs_per_image": a.timing_runs})
+    report(f"quality_timing{a.tag}", rows, meta={"args": vars(a), "runs_per_image": a.timing_runs})
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     nums = lambda t: (lambda s: [t(x) for x in s.split(",") if x])  # noqa: E731
     ap.add_argument("--presets", default="volume,orchard")
+    ap.add_argument("--preset", default=None, help="one preset: the same as --presets NAME")
+    ap.add_argument("--tag", default="", help="suffix of the result files and the plot (see the docstring)")
     ap.add_argument("--scenes", type=int, default=1)
     ap.add_argument("--views", type=int, default=2)
     ap.add_argument("--width", type=int, default=640)
@@ -340,6 +346,11 @@ def main() -> None:
     ap.add_argument("--time", default="", help="only time these samples:adaptive:bounces:denoiser settings")
     ap.add_argument("--timing-runs", type=int, default=3)
     a = ap.parse_args()
+    global RAW, PLOT
+    if a.preset:
+        a.presets = a.preset
+    if a.tag:
+        RAW, PLOT = RAW.with_name(f"quality{a.tag}_raw.json"), PLOT.with_name(f"quality{a.tag}.png")
     if a.time:
         return time_only(a)
     if a.aggregate_only:
@@ -350,7 +361,7 @@ def main() -> None:
             for p in a.presets.split(","):
                 Bench(a, p, Path(d)).run(raw)
     rows, chosen = aggregate(raw, a.min_psnr)
-    report("quality", [{k: v for k, v in r.items() if not k.endswith("_mean") or k == "psnr_fruit_mean"} for r in rows],
+    report(f"quality{a.tag}", [{k: v for k, v in r.items() if not k.endswith("_mean") or k == "psnr_fruit_mean"} for r in rows],
            meta={"args": vars(a), "min_psnr": a.min_psnr,
                  "chosen": chosen, "labels_identical": all(r["labels_identical"] for r in rows)})
     print("labels identical across every setting:", all(r["labels_identical"] for r in rows))

@@ -9,6 +9,13 @@ view with its visible masks outlined and its amodal masks dashed in), and docs/i
 (the README's picture: RGB beside the mask overlay). Every picture comes from a job rendered here from
 a fixed seed, so reruns give the same pictures. The other features' before/after pairs are made by their
 own scripts (listed in docs/realism.md).
+
+``--only hedgerow`` (issue 28 item 5): the mature hedgerow and the sapling orchard rendered from the same job
+(seed 11, 6 scenes x 2 views, ``--size`` 240x180, ``--samples``, OIDN, the camera effects above):
+``hedgerow_before.png`` / ``hedgerow_after.png`` (scene 0, view 0 of each: the same seed and view),
+``hedgerow_contact.jpg`` (the hedgerow's 12 views, 4 x 3), and the domain-gap report of the hedgerow
+against the sapling's COCO export (``hwangmod stats --against``: ``hedgerow_gap.png``, its table printed
+and written to ``hedgerow_gap.json``).
 """
 
 from __future__ import annotations
@@ -28,7 +35,7 @@ OUT = REPO / "docs" / "images" / "realism"
 
 def _job(d: Path, name: str, preset: str, scenes: int, views: int, w: int, h: int, spp: int, extra: str = "",
          seed: int = 11) -> Path:
-    models = REPO / ("meshes/sizes/models" if (REPO / "meshes/sizes/models").is_dir() and preset == "orchard"
+    models = REPO / ("meshes/sizes/models" if (REPO / "meshes/sizes/models").is_dir() and preset.startswith("orchard")
                      else "meshes/models")
     p = d / f"{name}.toml"
     p.write_text(f"""
@@ -140,17 +147,58 @@ def orchard(d: Path, preset: str, spp: int):
     _save(REPO / "docs" / "images" / "orchard_example.png", np.hstack([best[0], ov]))
 
 
+def mature_and_sapling() -> tuple[str, str]:
+    """(hedgerow, sapling) preset names: scenes/orchard.toml is the hedgerow once orchard_young.toml exists."""
+    return ("orchard", "orchard_young") if (REPO / "scenes" / "orchard_young.toml").exists() else ("orchard_hedgerow", "orchard")
+
+
+def hedgerow(d: Path, spp: int, size: tuple[int, int]):
+    import json
+    import shutil
+    import subprocess
+
+    from hwangmod.farm.runner import render_job
+
+    mature, young = mature_and_sapling()
+    first = {}
+    for name, preset in (("after", mature), ("before", young)):
+        render_job(_job(d, name, preset, 6, 2, *size, spp, EFFECTS), progress=False)
+        views = list(_views(d / name))
+        first[name] = views[0][0]
+        visible = sorted(sum(bool(m.any()) for m in v[1]) for v in views)
+        print(f"{preset}: visible fruit per view {visible} (median {np.median(visible):g}), "
+              f"{_harvest_range_views(d / name)} of {len(views)} views with a fruit within 300 mm")
+        if name == "after":
+            tiles = [v[0] for v in views[:12]]
+            sheet = np.vstack([np.hstack(tiles[i:i + 4]) for i in range(0, 12, 4)])
+            cv2.imwrite(str(OUT / "hedgerow_contact.jpg"), sheet[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 88])
+    _save(OUT / "hedgerow_before.png", first["before"])
+    _save(OUT / "hedgerow_after.png", first["after"])
+    coco = d / "before_coco"
+    py = [sys.executable, "-m", "hwangmod.cli"]
+    subprocess.run(py + ["export", "coco", str(d / "before"), str(coco)], check=True, capture_output=True, cwd=REPO)
+    r = subprocess.run(py + ["stats", str(d / "after"), "--against", str(coco), "--out", str(d / "gap")],
+                       check=True, capture_output=True, text=True, cwd=REPO)
+    print(r.stdout)
+    shutil.copy(d / "gap" / "domain_gap.png", OUT / "hedgerow_gap.png")
+    doc = json.loads((d / "gap" / "domain_gap.json").read_text())
+    (OUT / "hedgerow_gap.json").write_text(json.dumps(doc, indent=1))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--preset", default="orchard")
     ap.add_argument("--samples", type=int, default=32)
-    ap.add_argument("--only", choices=("aa", "orchard"), default=None)
+    ap.add_argument("--size", default="240x180", help="--only hedgerow: WxH of each image")
+    ap.add_argument("--only", choices=("aa", "orchard", "hedgerow"), default=None)
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         if a.only in (None, "aa"):
             antialiasing(Path(d), a.samples)
         if a.only in (None, "orchard"):
             orchard(Path(d), a.preset, a.samples)
+        if a.only in (None, "hedgerow"):
+            hedgerow(Path(d), a.samples, tuple(int(x) for x in a.size.split("x")))
 
 
 if __name__ == "__main__":
