@@ -23,7 +23,8 @@ at the preset's own [render] quality (the job sets no quality key), job seed 1. 
 seconds (user + system, wait4: robust to a shared machine), wall seconds, peak RSS (MiB), the load average
 before, the pipeline's stages (CPU s: sample, build, render, annotate, write) and, inside the RGB render,
 Cycles' phases from its ``render_stats`` messages (wall s: sync + BVH until the first sample, the samples +
-OIDN, saving). ``--variant KEY=VALUE`` (repeatable, ``section.key``) overrides the preset's TOML.
+OIDN, saving). ``--jobs N`` runs N processes side by side (on a busy machine: CPU seconds still count,
+wall seconds then say little). ``--variant KEY=VALUE`` (repeatable, ``section.key``) overrides the preset's TOML.
 Run: .venv/bin/python bench/orchard.py [--runs 3 --scenes 4] [--build] [--cycles --width 320 --height 240 --samples 32]
      .venv/bin/python bench/orchard.py --cost --width 640 --height 480 [--preset orchard --baseline orchard_young]
 """
@@ -265,29 +266,35 @@ def cost(args, tmp: Path) -> tuple[list[dict], dict]:
     from hwangmod.farm.job import job_toml
 
     presets = [args.preset] + ([args.baseline] if args.baseline else [])
+
+    def one(preset: str, r: int) -> dict:
+        scene = _preset_variant(preset, tmp, args.variant if preset == args.preset else [])
+        job = tmp / f"cost-{preset}-{r}.toml"
+        job.write_text(job_toml(
+            job={"name": f"cost-{preset}", "scenes": args.scene_index + 1, "views": 1, "seed": 1, "scene": scene,
+                 "output": tmp / f"out-{preset}-{r}", "models": REPO / "meshes" / "models",
+                 "occluders": REPO / "meshes" / "occluders"},
+            render={"width": args.width, "height": args.height}))
+        load = os.getloadavg()[0]
+        m = run_measured([sys.executable, "-c", COST, job, args.scene_index], cwd=REPO)
+        if m["rc"] != 0:
+            raise SystemExit(f"{preset}: render failed: {m['stderr'][-2000:]}")
+        doc = json.loads(next(x for x in m["stdout"].splitlines() if x.startswith("BENCH_JSON "))[11:])
+        if doc["failed"] or not doc["images"]:
+            why = [f.read_text() for f in (tmp / f"out-{preset}-{r}").rglob("failed/*.json")]
+            raise SystemExit(f"{preset}: the scene failed: {why}")
+        run = {"cpu_s": m["cpu_s"], "wall_s": m["wall_s"], "peak_rss_mb": m["peak_rss_mb"], "load1_before": load,
+               "stages_cpu": doc["stages_cpu"], "stages_wall": doc["stages"], "phases_wall": _phases(doc["log"])}
+        print(preset, r, json.dumps(run), flush=True)
+        return run
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(args.jobs) as pool:  # --jobs > 1: runs side by side (wall s then mean little)
+        futures = {p: [pool.submit(one, p, r) for r in range(args.runs)] for p in presets}
     rows, raw = [], {}
     for preset in presets:
-        scene = _preset_variant(preset, tmp, args.variant if preset == args.preset else [])
-        runs = []
-        for r in range(args.runs):
-            job = tmp / f"cost-{preset}-{r}.toml"
-            job.write_text(job_toml(
-                job={"name": f"cost-{preset}", "scenes": args.scene_index + 1, "views": 1, "seed": 1, "scene": scene,
-                     "output": tmp / f"out-{preset}-{r}", "models": REPO / "meshes" / "models",
-                     "occluders": REPO / "meshes" / "occluders"},
-                render={"width": args.width, "height": args.height}))
-            load = os.getloadavg()[0]
-            m = run_measured([sys.executable, "-c", COST, job, args.scene_index], cwd=REPO)
-            if m["rc"] != 0:
-                raise SystemExit(f"{preset}: render failed: {m['stderr'][-2000:]}")
-            doc = json.loads(next(x for x in m["stdout"].splitlines() if x.startswith("BENCH_JSON "))[11:])
-            if doc["failed"] or not doc["images"]:
-                why = [f.read_text() for f in (tmp / f"out-{preset}-{r}").rglob("failed/*.json")]
-                raise SystemExit(f"{preset}: the scene failed: {why}")
-            run = {"cpu_s": m["cpu_s"], "wall_s": m["wall_s"], "peak_rss_mb": m["peak_rss_mb"], "load1_before": load,
-                   "stages_cpu": doc["stages_cpu"], "stages_wall": doc["stages"], "phases_wall": _phases(doc["log"])}
-            runs.append(run)
-            print(preset, r, json.dumps(run), flush=True)
+        runs = [f.result() for f in futures[preset]]
         raw[preset] = runs
         rows.append(_row(f"{preset}: process CPU s", [x["cpu_s"] for x in runs], ".1f"))
         rows.append(_row(f"{preset}: process wall s", [x["wall_s"] for x in runs], ".1f"))
@@ -315,6 +322,7 @@ def main():
     ap.add_argument("--scene-index", type=int, default=0, help="--cost: the job scene rendered")
     ap.add_argument("--variant", action="append", default=[], help="--cost: section.key=value for --preset")
     ap.add_argument("--tag", default="", help="--cost: suffix of the results file")
+    ap.add_argument("--jobs", type=int, default=1, help="--cost: render processes at a time")
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--height", type=int, default=240)
     ap.add_argument("--samples", type=int, default=32)
