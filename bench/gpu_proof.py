@@ -49,7 +49,7 @@ EXIT_OK, EXIT_INPUT, EXIT_NO_GPU, EXIT_PHASE, EXIT_CHECK = 0, 2, 3, 4, 5
 NESTED = ("stem_axis_err_deg", "t_err_mm", "stem_axis_err_deg_multi", "t_err_mm_multi", "populations", "cpu_s",
           "load_average", "wall_s")
 # per phase: the hard limit in s on a GPU (sums to 590 with the 2 predicts and 2 evals) and in --cpu-smoke
-LIMITS = {"gpu_check": (20, 60), "render_probe": (80, 120), "cpu_reference": (45, 120), "e2e": (285, 180),
+LIMITS = {"gpu_check": (20, 60), "render_probe": (75, 120), "cpu_reference": (60, 120), "e2e": (275, 180),
           "paper_train": (100, 90), "paper_predict": (15, 60), "paper_eval": (15, 60)}
 SETTINGS = {  # what each mode runs; docs/gpu.md says why these sizes
     "gpu": {"preset": "orchard", "scenes": 30, "steps": 800, "threads": 4, "paper_epochs": 200,
@@ -88,6 +88,9 @@ class Phases:
         """Run ``cmd`` (from the repo root) -> the phase record, with its ``stdout`` / ``stderr`` text."""
         cap = LIMITS[kind or name][1 if self.smoke else 0]
         limit = min(cap, self.left())
+        if self.logs is not None:  # progress on stderr once the run is under way (not for the GPU check)
+            print(f"gpu_proof: [{time.perf_counter() - self.t0:4.0f} s] {name} (limit {limit:.0f} s)", file=sys.stderr,
+                  flush=True)
         r = self.rec[name] = {"status": "skipped", "limit_s": round(limit, 1), "cmd": shlex.join(map(str, cmd))}
         if limit < 1:
             r["message"] = f"{name}: skipped, no time left of the --limit-s {self.limit_s:.0f} s"
@@ -158,6 +161,18 @@ def nvidia_smi() -> list[str] | None:
     except (OSError, subprocess.TimeoutExpired):
         return None
     return [ln.strip() for ln in p.stdout.splitlines() if ln.strip()] if p.returncode == 0 else None
+
+
+def describe(gpu: dict) -> str:
+    """What the GPU check found, in one line."""
+    smi = "; ".join(gpu.get("nvidia_smi") or []) or "absent"
+    if gpu.get("cuda"):
+        dev = (f"{gpu.get('gpu')} x{gpu.get('gpus')} (capability {gpu.get('capability')}, {gpu.get('memory_gib')} GiB, "
+               f"bf16 {'yes' if gpu.get('bf16') else 'no'})")
+    else:
+        dev = "no CUDA GPU"
+    return (f"{dev}; torch {gpu.get('torch')} (CUDA {gpu.get('torch_cuda')}); nvidia-smi: {smi}; "
+            f"bpy {'yes' if gpu.get('bpy') else 'no'}; {gpu.get('cpu_count')} CPUs")
 
 
 def key_diff(report: dict, reference: dict) -> dict:
@@ -259,9 +274,11 @@ def main(argv=None) -> int:
     gpu["nvidia_smi"] = nvidia_smi()
     if not gpu.get("cuda") and not smoke:
         seen = f"nvidia-smi lists {'; '.join(gpu['nvidia_smi'])}" if gpu["nvidia_smi"] else "no nvidia-smi GPU"
-        print(f"gpu_proof: no CUDA GPU here (torch {gpu.get('torch')} sees none; {seen}): nothing run "
+        torch_said = gpu["error"] if "error" in gpu else f"torch {gpu.get('torch')} sees none"
+        print(f"gpu_proof: no CUDA GPU here ({torch_said}; {seen}): nothing run "
               "(--cpu-smoke runs the pipeline tiny on the CPU)")
         return EXIT_NO_GPU
+    print(f"gpu_proof: found {describe(gpu)}", file=sys.stderr, flush=True)
     prepare_out(out)
     ph.attach(out / "logs")
     summary = {"mode": "cpu-smoke" if smoke else "gpu", "machine": gpu, "settings": {**s, "seed": a.seed}}
@@ -383,7 +400,7 @@ def _f(v, fmt="{:.1f}") -> str:
 
 def table(summary: dict, out: Path) -> str:
     """The summary as text: one row per phase, then the figures and the checks."""
-    rows = [f"# gpu_proof ({summary['mode']}) — {summary['machine'].get('gpu') or 'no GPU'}",
+    rows = [f"# gpu_proof ({summary['mode']}) — {describe(summary['machine'])}",
             f"{'phase':<22} {'status':<8} {'wall s':>8} {'CPU s':>8} {'limit s':>8}"]
     for k, v in summary["phases"].items():
         rows.append(f"{k:<22} {v['status']:<8} {_f(v.get('wall_s')):>8} {_f(v.get('cpu_s')):>8} {v['limit_s']:>8.0f}")

@@ -45,7 +45,7 @@ def test_no_gpu_is_one_line_and_exit_3(tmp_path):
     assert p.returncode == gpu_proof.EXIT_NO_GPU == 3, p.stderr
     lines = p.stdout.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("gpu_proof: no CUDA GPU here") and "--cpu-smoke" in lines[0]
-    assert "Traceback" not in p.stderr and not (tmp_path / "proof").exists()  # nothing run, nothing written
+    assert not p.stderr.strip() and not (tmp_path / "proof").exists()  # nothing run, nothing written
 
 
 def test_bad_input_is_one_line(tmp_path):
