@@ -38,6 +38,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -49,11 +50,11 @@ EXIT_OK, EXIT_INPUT, EXIT_NO_GPU, EXIT_PHASE, EXIT_CHECK = 0, 2, 3, 4, 5
 NESTED = ("stem_axis_err_deg", "t_err_mm", "stem_axis_err_deg_multi", "t_err_mm_multi", "populations", "cpu_s",
           "load_average", "wall_s")
 # per phase: the hard limit in s on a GPU (sums to 590 with the 2 predicts and 2 evals) and in --cpu-smoke
-LIMITS = {"gpu_check": (20, 60), "render_probe": (75, 120), "cpu_reference": (60, 120), "e2e": (275, 180),
-          "paper_train": (100, 90), "paper_predict": (15, 60), "paper_eval": (15, 60)}
+LIMITS = {"gpu_check": (20, 60), "render_probe": (90, 120), "cpu_reference": (60, 120), "e2e": (275, 180),
+          "paper_train": (85, 90), "paper_predict": (15, 60), "paper_eval": (15, 60)}
 SETTINGS = {  # what each mode runs; docs/gpu.md says why these sizes
     "gpu": {"preset": "orchard", "scenes": 30, "steps": 800, "threads": 4, "paper_epochs": 200,
-            "paper_budget_min": 1.0, "long_side": 512, "probe": (640, 480, 32), "limit_s": 590},
+            "paper_budget_min": 0.9, "long_side": 512, "probe": (640, 480, 32), "limit_s": 590},
     "cpu-smoke": {"preset": "volume", "scenes": 2, "steps": 2, "threads": 1, "paper_epochs": 1,
                   "paper_budget_min": 0.5, "long_side": 96, "probe": (96, 72, 4), "limit_s": 600},
 }
@@ -95,9 +96,7 @@ class Phases:
         if limit < 1:
             r["message"] = f"{name}: skipped, no time left of the --limit-s {self.limit_s:.0f} s"
             return r
-        err_path, out_path = (None, None) if self.logs is None else (self.logs / f"{name}.err", self.logs / f"{name}.out")
-        import tempfile
-
+        err_path = None if self.logs is None else self.logs / f"{name}.err"
         with tempfile.TemporaryFile("w+") as fo, tempfile.TemporaryFile("w+") as fe:
             t = time.perf_counter()
             p = subprocess.Popen([str(c) for c in cmd], cwd=REPO, stdout=fo, stderr=fe, text=True,
@@ -288,11 +287,11 @@ def main(argv=None) -> int:
     engine = "cycles" if gpu.get("bpy") else "raster"
     refused = []
     for device in (("cpu",) if smoke else ("optix", "cuda")):
-        job = probe_job(out / "probe.toml", out / "probe", w, h, spp, engine, device)
+        job = probe_job(out / f"probe-{device}.toml", out / f"probe-{device}", w, h, spp, engine, device)
         r = ph.run("render_probe", [*hw, "render", job, "--no-progress"])
         if r["status"] != "failed" or "GPU" not in r["message"]:
             break
-        refused.append(r["message"])
+        refused.append({k: r[k] for k in ("message", "wall_s", "cpu_s")})
     summary["render_probe"] = {"engine": engine, "asked": device, "size": [w, h], "samples": spp, "refused": refused,
                                **parse_render(r.get("stdout", ""))}
 
