@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from _common import report  # noqa: E402
 
-KEYS = ("preset", "input", "device", "engine", "steps", "ADD-S@10%", "ADD-S@10%_instances", "ADD-S@10%_ci95",
+KEYS = ("preset", "input", "device", "engine", "image_size", "steps", "stem_stage", "ADD-S@10%", "ADD-S@10%_instances", "ADD-S@10%_ci95",
         "stem_axis_err_deg", "t_err_mm", "ADD-S@10%_multi", "stem_axis_err_deg_multi", "ripeness_accuracy",
         "ripeness_accuracy_all", "ripeness_accuracy_all_fruit", "detection_recall", "detection_recall_gt_fruit",
         "detection_precision", "fps", "cpu_s", "load_average", "total_s")
@@ -45,16 +45,20 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=None,
                     help="training steps (default: the time budget; --cross-domain: 1500 per model)")
     ap.add_argument("--test-scenes", type=int, default=40, help="--cross-domain: scenes per test preset")
+    ap.add_argument("--render-size", default=None, help="WxH (default: the preset's, hwangmod.e2e.RENDER_SIZE; "
+                    "--cross-domain: 160x120)")
+    ap.add_argument("--keep", action="store_true", help="keep what OUT already holds (renders are resumed, not redone)")
     a = ap.parse_args()
     from hwangmod.e2e import run_cross_domain, run_e2e
     from hwangmod.pose.predict import predict_images, predict_split
     from hwangmod.pose.train import Trainer
 
     if a.cross_domain:
-        shutil.rmtree(a.out, ignore_errors=True)
+        if not a.keep:
+            shutil.rmtree(a.out, ignore_errors=True)
         rep = run_cross_domain(a.out, train_scenes=a.scenes or 150, test_scenes=a.test_scenes, steps=a.steps or 1500,
                                threads=a.threads, engine=a.engine, input=a.input or "rgbd", progress=False, trainer=Trainer,
-                               predict=predict_split)
+                               predict=predict_split, render_size=a.render_size or (160, 120))
         rep = json.loads(json.dumps(rep, default=float))
         rows = [{"train": tr, "test": te, "ADD-S@10%": c["ADD-S@10%"], "instances": c["instances"],
                  "recall": c["detection_recall"], "precision": c["detection_precision"],
@@ -62,14 +66,16 @@ def main() -> None:
         report("e2e_cross", rows, meta={"threads": a.threads, "report": rep})
         return
 
-    shutil.rmtree(a.out, ignore_errors=True)  # "from nothing": nothing rendered or trained before
+    if not a.keep:
+        shutil.rmtree(a.out, ignore_errors=True)  # "from nothing": nothing rendered or trained before
     rep = run_e2e(a.out, budget_min=a.budget_min, threads=a.threads, progress=False, trainer=Trainer,
                   predict=predict_split, engine=a.engine, scenes=a.scenes, input=a.input, seed=a.seed, phi=a.phi,
-                  preset=a.preset, steps=a.steps, real_test=a.real_test, predict_images=predict_images)
+                  preset=a.preset, steps=a.steps, real_test=a.real_test, predict_images=predict_images,
+                  render_size=a.render_size)
     rep = json.loads(json.dumps(rep, default=float))  # numpy numbers -> JSON's
     rows = [{"key": k, "value": rep.get(k)} for k in KEYS]
     meta = {"budget_min": a.budget_min, "threads": a.threads, "engine": a.engine, "seed": a.seed, "scenes": a.scenes,
-            "preset": a.preset, "steps": a.steps, "report": rep}
+            "preset": a.preset, "steps": a.steps, "render_size": a.render_size, "kept": a.keep, "report": rep}
     report(f"e2e_{a.preset}" + ("" if rep["input"] == "rgbd" else "_rgb"), rows, meta=meta)
 
 

@@ -85,6 +85,10 @@ def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str,
 
 
 E2E_PRESETS = ("orchard", "volume")  # --preset: the multi-fruit domain trained and tested (orchard: the default)
+# the rendered image (W, H) px per --preset (--render-size overrides): the detector sees it at its input size
+# (phi 1: 160x128) whatever it is; the stem stage crops the full-resolution image (docs/benchmarks.md, issue 29)
+RENDER_SIZE = {"orchard": (160, 120), "volume": (160, 120)}
+SPP = 8
 ROLE_SEED = {"train-single": 1, "train-multi": 2, "test-single": 3, "test-multi": 4}  # job seed = 4 e2e-seed + this
 
 
@@ -94,6 +98,19 @@ def part_seeds(seed: int) -> dict[str, int]:
     if seed < 0:
         raise HwangmodError(f"--seed must be a whole number 0 or more, got {seed}")
     return {k: 4 * int(seed) + v for k, v in ROLE_SEED.items()}
+
+
+def _render_size(size, preset) -> tuple[int, int]:
+    """``size`` (W, H) or "WxH" (None: the preset's :data:`RENDER_SIZE`) -> (W, H), each 32 to 4096 px."""
+    if size is None:
+        return RENDER_SIZE[preset]
+    try:
+        W, H = (int(v) for v in (size.lower().split("x") if isinstance(size, str) else size))
+    except (ValueError, TypeError):
+        raise HwangmodError(f"--render-size must be WxH in pixels (e.g. 320x240), got {size!r}") from None
+    if not (32 <= W <= 4096 and 32 <= H <= 4096):
+        raise HwangmodError(f"--render-size must be 32 to 4096 px each way, got {W}x{H}")
+    return W, H
 
 
 def cpu_seconds() -> float:
@@ -161,7 +178,7 @@ POPULATIONS = {
 def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int = 2, scenes: int | None = None,
             engine: str | None = None, phi: int = 1, progress: bool = True, *, trainer, predict,
             input: str | None = None, device: str = "auto", preset: str = "orchard", steps: int | None = None,
-            real_test=None, predict_images=None, assets=None) -> dict:
+            real_test=None, predict_images=None, assets=None, render_size=None) -> dict:
     """Render, train, predict, evaluate (see the module docstring) -> the report (also OUT/report.json).
 
     ``trainer(root, split, phi=, out=, seed=, threads=, progress=, input=, device=)`` must offer
@@ -171,7 +188,8 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     models), True / False force it. Every data set carries depth_noisy (the D435 model): rgbd trains on it.
     The headline keys come from the model's own way; ``variants`` holds the ADD-S figures of both ways.
     ``preset``: the multi-fruit scenes (train-multi, test-multi); ``steps``: train exactly that many steps
-    (load-independent) instead of the time budget. ``real_test``: a folder of real photos with COCO boxes
+    (load-independent) instead of the time budget; ``render_size``: (W, H) px of every rendered image
+    (default :data:`RENDER_SIZE` of the preset). ``real_test``: a folder of real photos with COCO boxes
     (:mod:`hwangmod.evaluate.real`), predicted with ``predict_images(run_dir, [(path, K)], threads=)`` ->
     per photo [(obj_id, score, box)]; photos carry no depth, so ``input`` defaults to rgb with it (rgbd else)."""
     from hwangmod.farm.merge import merge
@@ -183,6 +201,7 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
         raise HwangmodError(f"--preset must be one of {', '.join(E2E_PRESETS)}, got {preset!r}")
     if steps is not None and steps < 1:
         raise HwangmodError(f"--steps must be at least 1, got {steps}")
+    W, H = _render_size(render_size, preset)
     root = asset_root(assets)
     if real_test is not None:
         from hwangmod.evaluate.real import load_photos
@@ -203,7 +222,7 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     n_test = max(10, n_train // 5)
     # 2 views per scene; ~2 % of single fruit fall under visib 0.1 (a measured run: 294 of 300), hence 10 % more
     n_test_single = n_test if scenes else max(n_test, -(-SINGLE_TEST_INSTANCES * 11 // 20))
-    W, H, spp = 160, 120, 8
+    spp = SPP
     with phases("render"):
         for name, pre, n, split in (("train-single", "single", n_train, "train_pbr"),
                                     ("train-multi", preset, n_train, "train_pbr"),
@@ -226,6 +245,7 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
            "seeds": seeds, "engine": engine, "image_size": [W, H], "samples": spp,
            "network_input": list(model.size), "phi": phi, "threads": threads,
            "train_images": len(model.ds), "epochs": model.epoch, "steps": model.step, "steps_asked": steps,
+           "stem_stage": getattr(model, "stem_info", None),
            "budget_s": budget_s, "final_loss": hist[-1]["loss"] if hist else None, "render_s": t_render,
            "train_s": t_train}
     own = "network+depth_fit" if input == "rgbd" else "network"
@@ -307,7 +327,7 @@ CROSS_TEST = ("orchard", "volume", "single", "canopy")
 def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_presets=CROSS_TEST, train_scenes: int = 150,
                      test_scenes: int = 40, steps: int = 1500, seed: int = 0, threads: int = 2, engine: str | None = None,
                      phi: int = 1, input: str = "rgbd", device: str = "auto", progress: bool = True, *, trainer,
-                     predict, assets=None) -> dict:
+                     predict, assets=None, render_size=(160, 120)) -> dict:
     """What each randomisation buys: one model per training preset, the same number of training steps each
     (a fair budget whatever else the machine does), every model on every test preset. Cells: pooled
     ADD-S@10 % over every GT (visib >= 0.1), detection recall and precision, found-and-right ripeness over
@@ -318,7 +338,8 @@ def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_preset
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
-    W, H, spp = 160, 120, 8
+    W, H = _render_size(render_size, None)
+    spp = SPP
     t0 = time.perf_counter()
     phases, load = _Phases(), LoadMonitor()
     render_s = {}

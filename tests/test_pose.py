@@ -223,7 +223,7 @@ def test_training_box_target_is_the_evaluators_projected_box():
 
 @pytest.mark.slow
 def test_tiny_overfit_recovers_training_poses(ds, tmp_path):
-    tr = Trainer(ds, "train_pbr", phi=0, out=tmp_path / "run", seed=0, batch=6, lr=3e-3, threads=1, augment=False,
+    tr = Trainer(ds, "train_pbr", phi=0, out=tmp_path / "run", seed=0, batch=6, lr=3e-3, threads=1, augment=False, stem_ratio=0,
                  progress=False)
     h = tr.fit(epochs=120)
     assert h[-1]["loss"] < 0.35 * h[0]["loss"], (h[0]["loss"], h[-1]["loss"])

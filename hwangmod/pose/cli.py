@@ -39,6 +39,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, batches and augmentation")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--budget-min", type=float, help="stop after this many minutes")
+    p.add_argument("--stem-ratio", type=float, default=None,
+                   help="stem-stage steps per detector step (default 0: none; e.g. 1; docs/trainer.md)")
     p.set_defaults(func=run_train)
     q = sub.add_parser("predict", help="BOP19 results of a trained model on a split")
     q.add_argument("run", help="run folder of hwangmod train")
@@ -63,6 +65,8 @@ def add_parser(sub) -> None:
     e.add_argument("--preset", choices=["orchard", "volume"], default="orchard",
                    help="the multi-fruit scenes trained and tested beside single fruit (default orchard)")
     e.add_argument("--steps", type=int, help="train exactly this many steps (load-independent) instead of the budget")
+    e.add_argument("--render-size", metavar="WxH", help="rendered image size (default per preset: "
+                   "hwangmod.e2e.RENDER_SIZE); the detector sees it at its input size, the stem stage at full size")
     e.add_argument("--real-test", metavar="DIR", help="also test on real photos with COCO boxes (recall, precision, "
                    "AP50, ripeness, contact sheet); trains an rgb model")
     e.add_argument("--input", choices=["rgb", "rgbd"], default=None,
@@ -88,7 +92,8 @@ def run_train(args) -> int:
         raise HwangmodError("need 0 <= --val < 1, --long-side >= 32, --workers >= 0")
     tr = Trainer(args.dataset, args.split, phi=phi, out=args.out, seed=args.seed, batch=args.batch,
                  lr=args.lr, threads=args.threads, input=args.input, device=args.device, workers=args.workers,
-                 long_side=long_side, val_fraction=val)
+                 long_side=long_side, val_fraction=val,
+                 **({} if args.stem_ratio is None else {"stem_ratio": args.stem_ratio}))
     print(f"training on {tr.device} ({'mixed precision, ' if tr.amp else ''}{tr.workers} loader workers): "
           f"{len(tr.ds)} images at {tr.size[0]}x{tr.size[1]}, input {args.input}"
           + (f", {len(tr.val_ds)} held out" if tr.val_ds is not None else ""))
@@ -134,6 +139,7 @@ def run_e2e(args) -> int:
 
     rep = harness(args.out, args.budget_min, args.seed, args.threads, args.scenes, args.engine, args.phi,
                   trainer=Trainer, predict=predict_split, input=args.input, device=args.device, preset=args.preset,
-                  steps=args.steps, real_test=args.real_test, predict_images=predict_images, assets=args.assets)
+                  steps=args.steps, real_test=args.real_test, predict_images=predict_images, assets=args.assets,
+                  render_size=args.render_size)
     print(json.dumps(rep, indent=1, default=float) if args.json else format_report(rep))
     return 0

@@ -41,6 +41,11 @@ def stem_axis_loss(R_pred, R_gt, sign_invariant: bool = False) -> torch.Tensor:
     """Per-instance 1 − cos of the angle between the stem axes R·ẑ (third columns; model +Z is the stem,
     :mod:`hwangmod.bop.stem`) of R_pred and R_gt (N, 3, 3): 0 when aligned, 1 at 90 deg, 2 when flipped.
     ``sign_invariant``: 1 − |cos| for a model whose two poles cannot be told apart (citrus can: the calyx)."""
-    a, b = R_pred[..., :, 2], R_gt[..., :, 2]
+    return axis_cos_loss(R_pred[..., :, 2], R_gt[..., :, 2], sign_invariant)
+
+
+def axis_cos_loss(a, b, sign_invariant: bool = False) -> torch.Tensor:
+    """Per-row 1 − cos of the angle between the vectors a and b (..., 3) (any length; 1 − |cos| when
+    ``sign_invariant``): the stem loss of the rotation head and of the stem stage."""
     c = (a * b).sum(-1) / (a.norm(dim=-1) * b.norm(dim=-1)).clamp(min=1e-9)
     return 1.0 - (c.abs() if sign_invariant else c)

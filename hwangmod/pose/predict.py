@@ -31,6 +31,7 @@ from hwangmod.pose.depth_fit import fit_translation  # noqa: E402
 from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre  # noqa: E402
 from hwangmod.pose.inputs import network_input  # noqa: E402
 from hwangmod.pose.model import STRIDE, EfficientPose, PoseConfig  # noqa: E402
+from hwangmod.pose.stem_stage import STEM_FILE, StemNet, align_rotation  # noqa: E402
 from hwangmod.pose.train import load_checkpoint  # noqa: E402
 
 
@@ -89,6 +90,11 @@ class Predictor:
         self.min_score = min_score
         self.depth_fit = depth_fit
         self.pts = {int(o): np.asarray(v["pts"], float) for o, v in ck.get("models", {}).items()}
+        self.stem = None  # the stem stage (pose/stem_stage.py), when the run has one: STEM_FILE beside the checkpoint
+        if path.with_name(STEM_FILE).exists():
+            self.stem = StemNet()
+            self.stem.load_state_dict(load_checkpoint(path.with_name(STEM_FILE))["model"])
+            self.stem.eval()
 
     @property
     def needs_depth(self) -> bool:
@@ -109,9 +115,13 @@ class Predictor:
         dets = decode({k: v.float().cpu() for k, v in self.model(x).items()}, scale_intrinsics(K, sx, sy), self.min_score,
                       class_obj_ids=self.class_obj_ids)
         fit = depth is not None and self.depth_fit is not False
+        boxes = [np.array([(b[0] + 0.5) / sx - 0.5, (b[1] + 0.5) / sy - 0.5, (b[2] + 0.5) / sx - 0.5, (b[3] + 0.5) / sy - 0.5])
+                 for _, _, b, _, _ in dets]
+        axes = self.stem.predict_axes(rgb, K, boxes) if self.stem is not None and dets else None
         out = []
-        for o, s, b, R, t in dets:
-            box = np.array([(b[0] + 0.5) / sx - 0.5, (b[1] + 0.5) / sy - 0.5, (b[2] + 0.5) / sx - 0.5, (b[3] + 0.5) / sy - 0.5])
+        for k, ((o, s, _, R, t), box) in enumerate(zip(dets, boxes)):
+            if axes is not None:
+                R = align_rotation(R, axes[k])
             if fit and o in self.pts:
                 t = fit_translation(depth, np.asarray(K, float), R, t, self.pts[o])[0]
             out.append(Detection(o, s, box, R, t))

@@ -40,9 +40,12 @@ from hwangmod.pose.geometry import axis_angle_to_matrix, translation_from_centre
 from hwangmod.pose.inputs import network_input  # noqa: E402
 from hwangmod.pose.losses import focal_heatmap_loss, smooth_l1, stem_axis_loss, transformation_loss  # noqa: E402
 from hwangmod.pose.model import INPUT_CHANNELS, STRIDE, EfficientPose, PoseConfig, input_size  # noqa: E402
+from hwangmod.pose.stem_stage import STEM_FILE  # noqa: E402
 
 LOSS_POINTS = 128
 STEM_WEIGHT = 1.0  # weight of the stem-axis loss (1 - cos; 0.13 at a 30 deg tilt)
+STEM_RATIO = 0.0  # stem-stage steps (pose/stem_stage.py) per detector step; 0 (default): none (opt-in, docs/trainer.md)
+STEM_SHARE = 0.1  # with a time budget: the share of it the stem stage gets (after the detector)
 
 
 @dataclass
@@ -175,7 +178,7 @@ class Trainer:
 
     def __init__(self, dataset_root, split="train", phi=0, out="runs/pose", seed=0, batch=16, lr=2e-3,
                  threads=1, min_visib=0.1, augment=True, progress=True, input="rgb", device="cpu", workers=None,
-                 long_side=None, val_fraction=0.0):
+                 long_side=None, val_fraction=0.0, stem_ratio=STEM_RATIO):
         from hwangmod.data import BopDataset
 
         torch.set_num_threads(max(1, int(threads)))
@@ -195,6 +198,8 @@ class Trainer:
         self.val_ds = (BopDataset(dataset_root, split, size=self.size, cache=True, depth=depth, scenes=set(self.val_scenes))
                        if self.val_scenes else None)
         self.mp = ModelPoints.from_dataset(dataset_root)
+        self.root, self.split, self.train_scenes = dataset_root, split, train_scenes
+        self.stem_ratio, self.stem_info = stem_ratio, None
         self.classes = dataset_classes(dataset_root)
         self.seed, self.batch, self.lr, self.min_visib = seed, batch, lr, min_visib
         self.augment, self.progress = augment, progress
@@ -284,6 +289,9 @@ class Trainer:
         n = len(self.ds)
         steps_per_epoch = max(1, math.ceil(n / self.batch))
         total_steps = max_steps or epochs * steps_per_epoch
+        budget_all = budget_s
+        if budget_s is not None and self.stem_ratio > 0:
+            budget_s = budget_s * (1 - STEM_SHARE)
         t0 = time.perf_counter()
         seen = 0
         while self.epoch < epochs:
@@ -335,8 +343,25 @@ class Trainer:
         if self.progress:
             print(file=sys.stderr)
         self.save(self.out / "final.pt")
+        (self.out / STEM_FILE).unlink(missing_ok=True)  # never a stale stem stage beside new weights
+        if self.stem_ratio > 0:
+            left = None if budget_all is None else max(1.0, budget_all - (time.perf_counter() - t0))
+            self.fit_stem(int(round(self.stem_ratio * self.step)), budget_s=left)
         write_text_atomic(self.out / "history.json", json.dumps(self.history, indent=1))
         return self.history
+
+    def fit_stem(self, steps: int, budget_s: float | None = None) -> dict:
+        """Train the stem stage (:mod:`hwangmod.pose.stem_stage`) on the training scenes at full resolution
+        for ``steps`` steps (or ``budget_s`` seconds) -> its info; weights in OUT/stem.pt, which the
+        predictor uses when present."""
+        from hwangmod.data import BopDataset
+        from hwangmod.pose.stem_stage import CONTEXT, CROP, train_stem
+
+        ds = BopDataset(self.root, self.split, cache=True, scenes=set(self.train_scenes))
+        net, self.stem_info = train_stem(ds, steps, seed=self.seed, budget_s=budget_s, progress=self.progress)
+        with atomic_path(self.out / STEM_FILE) as tmp:
+            torch.save({"model": net.state_dict(), "info": self.stem_info, "crop": CROP, "context": CONTEXT}, tmp)
+        return self.stem_info
 
     def save(self, path) -> None:
         """Checkpoint to ``path``, atomically (a crash mid-write leaves the previous checkpoint)."""
