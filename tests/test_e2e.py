@@ -269,3 +269,17 @@ def test_assets_come_from_the_checkout_or_a_given_folder(tmp_path, monkeypatch):
     monkeypatch.setattr(e2e, "CHECKOUT", tmp_path / "site-packages")
     with pytest.raises(HwangmodError, match="not a source checkout.*--assets DIR"):
         e2e.asset_root()
+
+
+def test_render_size_per_preset_and_refused_sizes(tmp_path):
+    """--render-size: WxH or a pair, the preset's RENDER_SIZE by default; a bad one is refused before
+    anything is rendered."""
+    from hwangmod import e2e
+    from hwangmod.core.errors import HwangmodError
+
+    assert e2e._render_size("320x240", "orchard") == (320, 240) == e2e._render_size((320, 240), None)
+    assert all(e2e._render_size(None, p) == e2e.RENDER_SIZE[p] for p in e2e.E2E_PRESETS)
+    for bad, msg in (("320", "must be WxH"), ("axb", "must be WxH"), ("16x12", "32 to 4096")):
+        with pytest.raises(HwangmodError, match=msg):
+            run_e2e(tmp_path / "o", render_size=bad, trainer=None, predict=None)
+    assert not (tmp_path / "o").exists()
