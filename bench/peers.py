@@ -345,6 +345,8 @@ def main() -> None:
     ap.add_argument("--quality-width", type=int, default=320)
     ap.add_argument("--quality-height", type=int, default=240)
     ap.add_argument("--quality-views", type=int, default=2)
+    ap.add_argument("--bp-equal-spp", type=int, help="BlenderProc's equal-quality sample count from an earlier "
+                    "search (its side of the job is unchanged; skips its 1,024-spp reference)")
     a = ap.parse_args()
     py, why = peer_python(a.peers)
     if py is None:
@@ -358,6 +360,9 @@ def main() -> None:
         if a.equal_quality:
             chosen = {}
             for side in ("hwangmod", "BlenderProc"):
+                if side == "BlenderProc" and a.bp_equal_spp:
+                    chosen[side] = a.bp_equal_spp
+                    continue
                 raw[f"quality {side}"] = q = sides.quality(side)
                 chosen[side] = cheapest_spp(q)
                 print(f"{side} quality grid (worst fruit PSNR dB by spp): "

@@ -49,6 +49,14 @@ DETAIL_FOR_CAMERA_RAYS_ONLY = True
 # The oil-gland relief: "analytic" tilts the normal by the voronoi's gradient in closed form (one voronoi
 # evaluation per hit), "bump" feeds the voronoi distance into the Bump node (three evaluations).
 GLAND_NORMAL = "analytic"
+# Octaves of each noise (Cycles' Detail: detail + 1 octaves). Pixel footprint on the volume job is 0.5-1 mm.
+NOISE_DETAIL = {"mottle": 3.0, "spots": 4.0, "fine": 2.0, "scar": 3.0, "soot": 5.0}
+# What indirect rays (bounces) see of the colour: "full" (mottle, spots, scar, soot: the camera's) or "base"
+# (the ripeness colour over the model's mottling, no procedural noise: the noises then run for camera rays only).
+INDIRECT_COLOR = "full"
+# The fine relief on top of the glands: "noise" (Cycles' Bump node on a noise at 900 / m: three noise
+# evaluations per hit) or "cells" (a per-gland random depth from the same voronoi: no extra texture lookup).
+FINE_RELIEF = "noise"
 DEFAULTS = {"ripeness": None, "peel_seed": 0.0, "gland_mm": 1.0, "blemish": 0.0, "wind_scar": 0.0,
             "sooty_mould": 0.0, "calyx_mm": 4.5}
 
@@ -136,7 +144,8 @@ class _Tree:
         return n.outputs["Value" if op == "DOT_PRODUCT" else "Vector"]
 
     def gland_normal(self, p, vor, grad, strength):
-        """The shading normal tilted by the height ``grad`` x |p - nearest cell point| (per m) as Cycles'
+        """The shading normal tilted by the height ``grad`` (per m; a number or a socket) x |p - nearest cell
+        point| as Cycles'
         Bump node of that height would tilt it (N' = normalize(N - BUMP_DISTANCE_M x surface gradient),
         blended by ``strength``), from the gradient in closed form: the voronoi is evaluated once, not at
         the bump's three points. The gradient is radial from the cell point, turned object -> world (fruit
@@ -148,7 +157,8 @@ class _Tree:
         n = self.node("ShaderNodeNewGeometry").outputs["Normal"]
         g = tr.outputs["Vector"]
         g_t = self.vmath("SUBTRACT", g, self.vmath("SCALE", n, scale=self.vmath("DOT_PRODUCT", g, n)))
-        tilted = self.vmath("NORMALIZE", self.vmath("SUBTRACT", n, self.vmath("SCALE", g_t, scale=BUMP_DISTANCE_M * grad)))
+        k = BUMP_DISTANCE_M * grad if isinstance(grad, (int, float)) else self.math("MULTIPLY", grad, BUMP_DISTANCE_M)
+        tilted = self.vmath("NORMALIZE", self.vmath("SUBTRACT", n, self.vmath("SCALE", g_t, scale=k)))
         return self.vmath("NORMALIZE", self.vmath("ADD", self.vmath("SCALE", tilted, scale=strength),
                                                   self.vmath("SCALE", n, scale=1.0 - strength)))
 
@@ -197,7 +207,7 @@ def build(nt, out, app: dict) -> None:
         hue = t.math("ADD", sep.outputs[0], a["hue_shift"])
         val = t.math("MULTIPLY", sep.outputs[2], a["value_scale"])
     else:
-        mottle = t.math("MULTIPLY", t.math("SUBTRACT", t.noise(p, 25.0, 3.0), 0.5), 0.06)
+        mottle = t.math("MULTIPLY", t.math("SUBTRACT", t.noise(p, 25.0, NOISE_DETAIL["mottle"]), 0.5), 0.06)
         hue = t.math("ADD", mottle, ripeness_hue(a["ripeness"]) + a["hue_shift"])
         base = float(a.get("model_value") or ripeness_value(a["ripeness"]))  # the model's mean sRGB value
         gain = a["value_scale"] * _linear(ripeness_value(a["ripeness"])) / max(_linear(base), 1e-3)  # linear
@@ -206,20 +216,28 @@ def build(nt, out, app: dict) -> None:
     t.link(sep.outputs[1], comb.inputs[1])
     t.link(val, comb.inputs[2])
     color = comb.outputs["Color"]
+    base_color = color  # what indirect rays see with INDIRECT_COLOR "base": no procedural noise
+    if a["ripeness"] is not None and INDIRECT_COLOR == "base":
+        flat = t.node("ShaderNodeCombineColor")
+        flat.mode = "HSV"
+        flat.inputs[0].default_value = ripeness_hue(a["ripeness"]) + a["hue_shift"]
+        t.link(sep.outputs[1], flat.inputs[1])
+        t.link(val, flat.inputs[2])
+        base_color = flat.outputs["Color"]
     rough = t.math("ADD", 0.0, a["roughness"])
     # blemishes: sparse spots where a mid-frequency noise exceeds a coverage-dependent threshold
     spot_thr = 0.70 - 0.25 * a["blemish"]
-    spots = t.smooth(t.noise(p, 90.0, 4.0), spot_thr, spot_thr + 0.03)
+    spots = t.smooth(t.noise(p, 90.0, NOISE_DETAIL["spots"]), spot_thr, spot_thr + 0.03)
     color = t.mix(t.math("MULTIPLY", spots, 0.85 * min(1.0, 4 * a["blemish"])), color, BLEMISH_RGB)
     if a["wind_scar"] > 0:  # a streak: noise stretched along one model axis
         stretch = t.node("ShaderNodeMapping")
         stretch.inputs["Scale"].default_value = (1.0, 0.12, 1.0)
         t.link(p, stretch.inputs["Vector"])
-        scar = t.smooth(t.noise(stretch.outputs["Vector"], 40.0, 3.0), 0.62, 0.66, 0.0, a["wind_scar"])
+        scar = t.smooth(t.noise(stretch.outputs["Vector"], 40.0, NOISE_DETAIL["scar"]), 0.62, 0.66, 0.0, a["wind_scar"])
         color = t.mix(scar, color, SCAR_RGB)
         rough = t.math("ADD", rough, t.math("MULTIPLY", scar, 0.3))
     if a["sooty_mould"] > 0:
-        soot = t.smooth(t.noise(p, 18.0, 5.0), 0.5, 0.7, 0.0, a["sooty_mould"])
+        soot = t.smooth(t.noise(p, 18.0, NOISE_DETAIL["soot"]), 0.5, 0.7, 0.0, a["sooty_mould"])
         color = t.mix(soot, color, SOOTY_RGB)
         rough = t.math("ADD", rough, t.math("MULTIPLY", soot, 0.35))
     # Shader branches (Mix Shader with a 0/1 factor: Cycles skips the nodes only the other branch uses):
@@ -248,15 +266,23 @@ def build(nt, out, app: dict) -> None:
     vor = t.node("ShaderNodeTexVoronoi", Scale=1.0 / (a["gland_mm"] * M_PER_MM))
     t.link(p, vor.inputs["Vector"])
     strength = min(1.0, a["bump"] + 0.15)
-    fine = t.math("MULTIPLY", t.noise(p, 900.0), 0.3)
-    if GLAND_NORMAL == "analytic":
-        height, normal = fine, t.gland_normal(p, vor, 0.7 / (a["gland_mm"] * M_PER_MM), strength)
+    grad = 0.7 / (a["gland_mm"] * M_PER_MM)
+    if FINE_RELIEF == "cells" and GLAND_NORMAL == "analytic":  # each gland's depth 0.6..1.4 x, from its cell hash
+        height = None
+        grad = t.math("MULTIPLY", t.math("ADD", t.math("MULTIPLY", vor.outputs["Color"], 0.8), 0.6), grad)
+        normal = t.gland_normal(p, vor, grad, strength)
     else:
-        height, normal = t.math("ADD", t.math("MULTIPLY", vor.outputs["Distance"], 0.7), fine), None
-    body = t.bsdf(color, body_rough, t.bump(height, strength, normal))
-    cap = t.bsdf(cap_color, cap_rough, t.bump(t.math("ADD", height, t.math("MULTIPLY", calyx, 0.4)), strength, normal))
+        fine = t.math("MULTIPLY", t.noise(p, 900.0, NOISE_DETAIL["fine"]), 0.3)
+        if GLAND_NORMAL == "analytic":
+            height, normal = fine, t.gland_normal(p, vor, grad, strength)
+        else:
+            height, normal = t.math("ADD", t.math("MULTIPLY", vor.outputs["Distance"], 0.7), fine), None
+    body = t.bsdf(color, body_rough, normal if height is None else t.bump(height, strength, normal))
+    cap_h = t.math("MULTIPLY", calyx, 0.4) if height is None else t.math("ADD", height, t.math("MULTIPLY", calyx, 0.4))
+    cap = t.bsdf(cap_color, cap_rough, t.bump(cap_h, strength, normal))
     shader = t.mix_shader(in_cap, body, cap)
     if DETAIL_FOR_CAMERA_RAYS_ONLY:
         path = t.node("ShaderNodeLightPath")
-        shader = t.mix_shader(path.outputs["Is Camera Ray"], t.bsdf(color, body_rough), shader)
+        base_rough = body_rough if INDIRECT_COLOR == "full" else t.math("ADD", 0.0, a["roughness"], clamp=True)
+        shader = t.mix_shader(path.outputs["Is Camera Ray"], t.bsdf(base_color, base_rough), shader)
     t.link(shader, out.inputs["Surface"])
