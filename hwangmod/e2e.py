@@ -8,7 +8,8 @@ translation error (and the rest of the accuracy table) on single-fruit scenes, t
 ripeness on the preset's scenes, inference FPS; with ``--real-test`` the detection figures on real photos
 (:mod:`hwangmod.evaluate.real`). Every rate has its population beside it (``populations``); CPU seconds
 per phase and the machine's load average say what the run had. Prints one report and writes
-OUT/report.json. Cycles renders when bpy is installed (the raster engine otherwise, and the report says so).
+OUT/report.json. Images are rendered at the preset's :data:`RENDER_SIZE` (``render_size`` overrides). Cycles
+renders when bpy is installed (the raster engine otherwise, and the report says so).
 
 The harness is model-agnostic and imports farm and evaluate only: the model comes in as ``trainer``
 (a class like :class:`hwangmod.pose.train.Trainer`), ``predict`` (like

@@ -10,6 +10,8 @@ evaluators and the tracker use.
 Loss = focal(heatmap) + box + 5·(offset + log depth) + transformation loss / diameter + stem loss, the stem
 loss being 1 − cos between the predicted and the GT stem axis R·ẑ (:func:`hwangmod.pose.losses.stem_axis_loss`):
 ADD-S on a near-sphere barely sees a tilt of the stem, this term sees nothing else.
+With ``stem_ratio`` > 0 the stem stage (:mod:`hwangmod.pose.stem_stage`) trains after the detector, that
+many steps per detector step, into OUT/stem.pt (off by default).
 Deterministic for a seed (torch and numpy seeded; single-process loading; the order of images per epoch
 from the seed and epoch).
 """
