@@ -14,9 +14,15 @@ operations that are correctly rounded on any machine (``+ - * /``, ``sqrt``, ``r
 
 Inputs may be Python scalars or arrays; scalars come back as Python floats. The domains are those the
 sampler uses: angles up to ~1e5 rad, finite arguments (no inf/nan handling beyond what falls out).
+
+Scalars and short vectors take a fast path (:func:`_sincos1`, :func:`dot` / :func:`norm` of 1-D vectors)
+that does the same IEEE operations, in the same order, on Python floats: the same bits as the array path
+(tests/test_exact.py checks it on many random inputs), at a few microseconds a call instead of ~100.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -53,7 +59,14 @@ def mm(a, b) -> np.ndarray:
 
 def dot(a, b, axis: int = -1):
     """Sum of ``a * b`` along ``axis``, in index order."""
-    p = np.moveaxis(_arr(a) * _arr(b), axis, 0)
+    p = _arr(a) * _arr(b)
+    if p.ndim == 1:  # one vector: the same products and sums on Python floats
+        p = p.tolist()
+        s = p[0]
+        for t in p[1:]:
+            s += t
+        return s
+    p = np.moveaxis(p, axis, 0)
     s = p[0].copy()
     for t in p[1:]:
         s += t
@@ -65,6 +78,9 @@ def norm(x, axis: int | None = None, keepdims: bool = False):
     x = _arr(x)
     if axis is None:
         x, axis = x.reshape(-1), 0
+    if x.ndim == 1:  # math.sqrt is correctly rounded, as np.sqrt is
+        r = np.float64(math.sqrt(dot(x, x)))
+        return np.array([r]) if keepdims else r
     r = np.sqrt(dot(x, x, axis=axis))
     return np.expand_dims(r, axis) if keepdims else r
 
@@ -78,8 +94,9 @@ def cross(a, b) -> np.ndarray:
 
 
 def _poly(x, coeffs):
-    """Horner's rule, highest coefficient last in ``coeffs`` reversed: c0 + x (c1 + x (c2 + ...))."""
-    r = np.full_like(x, coeffs[-1])
+    """Horner's rule, highest coefficient last in ``coeffs`` reversed: c0 + x (c1 + x (c2 + ...)); ``x`` an
+    array or a Python float."""
+    r = coeffs[-1] if isinstance(x, float) else np.full_like(x, coeffs[-1])
     for c in coeffs[-2::-1]:
         r = r * x
         r = r + c
@@ -100,21 +117,24 @@ _C = (4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.480158728947672
 def _reduce(x):
     """x = n pi/2 + (y0 + y1), |y0 + y1| <= pi/4 (Cody-Waite in three parts; exact for |n| < 2**20)."""
     n = np.rint(x * _INVPIO2)
+    y0, y1 = _cody_waite(x, n)
+    return n.astype(np.int64) & 3, y0, y1
+
+
+def _cody_waite(x, n):
+    """(y0, y1) = x - n pi/2 in two parts, for arrays or Python floats alike (fdlibm's medium-size branch,
+    always taken, with pi/2 in three parts)."""
     r = x - n * _PIO2_1
-    w = n * _PIO2_1T
-    y0 = r - w  # first-order tail; refine with the next parts (fdlibm's medium-size branch, always taken)
     t = r
     w = n * _PIO2_2
     r = t - w
     w = n * _PIO2_2T - ((t - r) - w)
-    y0 = r - w
     t = r
     w = n * _PIO2_3
     r = t - w
     w = n * _PIO2_3T - ((t - r) - w)
     y0 = r - w
-    y1 = (r - y0) - w
-    return n.astype(np.int64) & 3, y0, y1
+    return y0, (r - y0) - w
 
 
 def _ksin(x, y):
@@ -140,13 +160,36 @@ def _sincos(x):
     return sin, cos
 
 
+def _sincos1(x: float) -> tuple[float, float]:
+    """:func:`_sincos` of one finite Python float: the same operations in the same order (``round`` rounds
+    half to even as ``np.rint`` does; a zero keeps the sign ``np.rint`` gives it), so the same bits."""
+    v = x * _INVPIO2
+    n = float(round(v))
+    if n == 0.0:
+        n = math.copysign(0.0, v)
+    y0, y1 = _cody_waite(x, n)
+    s, c = _ksin(y0, y1), _kcos(y0, y1)
+    return ((s, c), (c, -s), (-s, -c), (-c, s))[int(n) & 3]
+
+
+def sincos_many(x) -> tuple[np.ndarray, np.ndarray]:
+    """(sin, cos) of an array of angles (radians) in one pass: the bits of :func:`sin` and :func:`cos`."""
+    xa = np.atleast_1d(_arr(x))
+    s, c = _sincos(xa)
+    return s.reshape(np.shape(x)), c.reshape(np.shape(x))
+
+
 def sin(x):
     """Sine (radians)."""
+    if np.ndim(x) == 0 and math.isfinite(x):
+        return _sincos1(float(x))[0]
     return _out(_sincos(np.atleast_1d(_arr(x)))[0].reshape(np.shape(x)), x)
 
 
 def cos(x):
     """Cosine (radians)."""
+    if np.ndim(x) == 0 and math.isfinite(x):
+        return _sincos1(float(x))[1]
     return _out(_sincos(np.atleast_1d(_arr(x)))[1].reshape(np.shape(x)), x)
 
 

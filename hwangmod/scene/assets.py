@@ -168,10 +168,22 @@ def _hull_test(eq, pts, margin, first_only):
     return out
 
 
+_SPREAD: dict = {}  # (n, hull bytes) -> _spread_facets' answer: a scene tests the same few hulls thousands of times
+
+
 def _spread_facets(eq: np.ndarray, n: int = CULL_DIRECTIONS) -> np.ndarray:
-    """Indices of the facets whose normals lie closest to ``n`` Fibonacci-sphere directions."""
+    """Indices of the facets whose normals lie closest to ``n`` Fibonacci-sphere directions (cached)."""
     if len(eq) <= n:
         return np.arange(len(eq))
+    key = (n, np.ascontiguousarray(eq).tobytes())
+    if key not in _SPREAD:
+        if len(_SPREAD) > 64:
+            _SPREAD.clear()
+        _SPREAD[key] = _spread_facets_of(eq, n)
+    return _SPREAD[key]
+
+
+def _spread_facets_of(eq: np.ndarray, n: int) -> np.ndarray:
     k = np.arange(n) + 0.5
     phi, z = np.pi * (1 + np.sqrt(5.0)) * k, 1 - 2 * k / n
     dirs = np.c_[np.sqrt(1 - z * z) * exact.cos(phi), np.sqrt(1 - z * z) * exact.sin(phi), z]

@@ -94,9 +94,13 @@ def _to_surface(p, d, c, radii) -> float:
     return max(0.0, (-b + np.sqrt(disc)) / a) if disc > 0 else 0.0
 
 
+SKELETON_PARAMS = ("height_mm", "trunk_height_mm", "trunk_radius_mm", "scaffolds", "crown_ratio")
+
+
 def skeleton(seed: int, params: dict) -> Skeleton:
-    """The tree's wood (deterministic in ``seed`` and ``params``, see :func:`tree_params_check`)."""
-    return _skeleton(int(seed), json.dumps(params, sort_keys=True))
+    """The tree's wood (deterministic in ``seed`` and the :data:`SKELETON_PARAMS` of ``params``; cached on
+    those alone, so a generator whose leaf keys change later, e.g. ``[tree] lai``, reuses it)."""
+    return _skeleton(int(seed), json.dumps({k: params[k] for k in SKELETON_PARAMS}, sort_keys=True))
 
 
 @lru_cache(maxsize=12)
@@ -269,7 +273,7 @@ def leaves(seed: int, params: dict, lod: float = 1.0, instanced: bool = False) -
 @lru_cache(maxsize=12)
 def _leaves(seed: int, params_json: str, lod: float, instanced: bool = False) -> Leaves:
     p = json.loads(params_json)
-    sk = _skeleton(seed, params_json)
+    sk = skeleton(seed, p)
     rng = np.random.default_rng([seed, 7])
     tw = sk.twigs
     nodes = rng.poisson(p["leaf_nodes_per_twig_segment"] * lod, len(tw))

@@ -37,7 +37,7 @@ from hwangmod.scene.draws import SEED_MAX, count, count_check, pick, scene_rng, 
 from hwangmod.scene.finish import finish_scene
 from hwangmod.scene.fruit import FruitKinds
 from hwangmod.scene.layouts.base import Layout
-from hwangmod.scene.layouts.orchard_fruit import clear_of_neighbour, hang_fruit, leaves_touching_fruit
+from hwangmod.scene.layouts.orchard_fruit import clear_of_neighbour, hang_fruit, leaf_hits, leaves_touching_fruit, union_of_hits
 from hwangmod.scene.layouts.orchard_paths import CAMERA_MIN_HEIGHT_MM, alley_views, approach_views
 from hwangmod.scene.spec import SamplingInputs, SceneSpec
 from hwangmod.scene.views import small_camera, view_ok
@@ -164,14 +164,15 @@ def sample_orchard(preset: dict, inputs: SamplingInputs, assets, scene_index: in
     if not fruits:
         raise HwangmodError(f"scene {scene_index}: could not hang any fruit on the tree without interpenetration")
     gen["peduncles"] = peduncles
-    gen["drop_leaves"] = leaves_touching_fruit(gen, fruits, assets)
+    hits = leaf_hits(gen, fruits, assets)
+    gen["drop_leaves"] = union_of_hits(hits)
     tag = f"s{scene_index}_{gen['seed']}"
     occluders = [_occluder("tree_wood", gen, "wood", np.eye(3), np.zeros(3), f"tree_{tag}_wood"),
                  _occluder("tree_leaves", gen, "leaves", np.eye(3), np.zeros(3), f"tree_{tag}_leaves")]
     r_main = _crown_radius(gen["params"])
     spacing, row = uniform(trng, orc["tree_spacing_mm"]), uniform(trng, orc["row_spacing_mm"])
     if orc["neighbours"] and orc["planting"] == "hedgerow":
-        fruits, occluders = _hedgerow(trng, preset, assets, gen, fruits, occluders, tag, spacing, row, r_main)
+        fruits, occluders = _hedgerow(trng, preset, assets, gen, fruits, hits, occluders, tag, spacing, row, r_main)
     elif orc["neighbours"]:
         for k, (fx, fy) in enumerate(((-1, 0), (1, 0), (-0.5, 1), (0.5, 1))):
             ng = _tree_gen(trng, preset["tree"], orc["neighbour_lod"])
@@ -210,12 +211,13 @@ def _sequence_views(trng, preset, inputs, assets, kinds, fruits, occluders, scen
                           inputs.views, scene_index)
 
 
-def _hedgerow(trng, preset, assets, gen, fruits, occluders, tag, spacing, row, r_main):
+def _hedgerow(trng, preset, assets, gen, fruits, hits, occluders, tag, spacing, row, r_main):
     """Neighbours planted as a continuous row (``tree_spacing_mm`` apart along X, but at most
     :data:`HEDGEROW_OVERLAP` x the two crown radii, so the crowns overlap) and the
     next row across the alley (+Y, at least :data:`ALLEY_MIN_MM` between crowns). Fruit of the main tree that
     would interpenetrate a neighbour's wood are taken off (with their peduncles), and each neighbour drops the
-    leaves that would touch a fruit, as the main tree does. -> (fruits, occluders)."""
+    leaves that would touch a fruit, as the main tree does (``hits``: the main tree's :func:`leaf_hits`, so
+    its leaves are re-dropped without a second test). -> (fruits, occluders)."""
     orc = preset["orchard"]
     nbs = []
     for k, (fx, fy) in enumerate(HEDGEROW):
@@ -233,7 +235,7 @@ def _hedgerow(trng, preset, assets, gen, fruits, occluders, tag, spacing, row, r
     if not keep.all():  # the main tree regrows without the dropped fruits' peduncles; leaves re-dropped
         fruits = [f for f, k in zip(fruits, keep) if k]
         gen["peduncles"] = [p for p, k in zip(gen["peduncles"], keep) if k]
-        gen["drop_leaves"] = leaves_touching_fruit(gen, fruits, assets)
+        gen["drop_leaves"] = union_of_hits([h for h, k in zip(hits, keep) if k])
         occluders = [dict(o, generator=dict(gen, part=o["generator"]["part"])) for o in occluders]
     for k, ng, Rn, pos in nbs:
         ng["drop_leaves"] = leaves_touching_fruit(ng, fruits, assets, pose=(Rn, pos))
