@@ -26,7 +26,17 @@ blemish                [0.0, 0.35]     spot / blemish coverage 0..1 (darker, bro
 wind_scar_prob         0.2             share of fruit with a wind scar (a pale russet streak)
 sooty_mould_prob       0.15            share of fruit with a sooty-mould smudge
 calyx_mm               [3.5, 5.5]      radius of the dark-green star-shaped calyx at the +Z pole
+cultivar               "any"           "orange" (65-90 mm), "mandarin" (50-70 mm) or "any": the size
+                                       range (:data:`CULTIVAR_SIZES_MM`) a fruit's model is drawn from
+size_mm                (unset)         [min, max] fruit diameter in mm: overrides the cultivar's range
 =====================  ==============  ==========================================================
+
+Fruit size (``cultivar`` / ``size_mm``): a fruit's diameter is its model's equatorial diameter, the larger
+of its x and y extents (mm; the stem axis is +Z), :func:`fruit_diameter_mm`. A BOP pose is a rotation and a
+translation, with no scale, so sizes come from the job's size-variant models (e.g. meshes/sizes/models:
+three per class, 50-74 mm): each class draws among its models whose diameter lies in the range, and a
+class with none there is a SpecError naming the key. ``"any"`` without ``size_mm`` keeps every model
+(and the scenes of presets that do not set these keys).
 """
 
 from __future__ import annotations
@@ -43,6 +53,7 @@ from hwangmod.core.geometry import rot_about
 from hwangmod.scene.draws import count_check, stream_rng, uniform
 
 BUMP_STRENGTH = (0.05, 0.3)  # peel bump strength range
+CULTIVAR_SIZES_MM = {"any": None, "orange": (65.0, 90.0), "mandarin": (50.0, 70.0)}  # fruit diameter ranges
 
 
 def _classes(v):
@@ -69,7 +80,23 @@ SCHEMA = {
     "wind_scar_prob": F(float, 0.2, unit_interval),
     "sooty_mould_prob": F(float, 0.15, unit_interval),
     "calyx_mm": F("range", [3.5, 5.5], positive),
+    "cultivar": F("choice", "any", choices=tuple(CULTIVAR_SIZES_MM)),
+    "size_mm": F("range", None, positive),
 }
+
+
+def fruit_diameter_mm(mesh) -> float:
+    """A fruit model's equatorial diameter (mm): the larger of its x and y extents (the stem is +Z)."""
+    v = np.asarray(mesh.vertices, float)
+    ext = v.max(0) - v.min(0)
+    return float(max(ext[0], ext[1]))
+
+
+def size_range(fr: dict):
+    """The [fruit] size range (min, max) in mm, or None for every model."""
+    if fr.get("size_mm") is not None:
+        return tuple(fr["size_mm"])
+    return CULTIVAR_SIZES_MM[fr.get("cultivar", "any")]
 
 
 def check(fr: dict, path=None) -> None:
@@ -125,10 +152,25 @@ class FruitKinds:
         empty = [c for c, m in self.models.items() if not m]
         if empty:
             raise SpecError(f"class {empty[0]!r} has no model in the job's models folder", None, "fruit.classes")
+        self._sized(assets, size_range(fr), "fruit.size_mm" if fr.get("size_mm") is not None else "fruit.cultivar")
         w = np.resize(np.asarray(fr["class_weights"], float), len(self.names))
         self.weights = w / w.sum() if w.sum() > 0 else np.full(len(self.names), 1 / len(self.names))
         self.var = stream_rng(job_seed, scene_index, "fruit_variety")
         self.model_value = {o: mean_value(getattr(s.mesh, "colors", None)) for o, s in assets.models.items()}
+
+    def _sized(self, assets, rng_mm, key) -> None:
+        """Keep each class's models whose diameter lies in ``rng_mm`` (mm; None keeps all)."""
+        if rng_mm is None:
+            return
+        lo, hi = rng_mm
+        d = {o: fruit_diameter_mm(s.mesh) for o, s in assets.models.items()}
+        for c, models in self.models.items():
+            kept = [o for o in models if lo <= d[o] <= hi]
+            if not kept:
+                have = ", ".join(f"{d[o]:.1f}" for o in models)
+                raise SpecError(f"class {c!r} has no model of {lo:g}-{hi:g} mm in the job's models folder "
+                                f"(its models measure {have} mm)", None, key)
+            self.models[c] = kept
 
     def draw_obj_id(self, rng) -> int:
         """The next fruit's obj_id: its class by one draw from ``rng``, its size model from the stream."""
