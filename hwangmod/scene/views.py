@@ -4,12 +4,14 @@ Units: mm, world frame Z up; views are OpenCV world->camera extrinsics ``{"R_w2c
 in pixels with OpenCV pixel centres. The visibility check rasterises the scene (fruit and occluders, exact
 meshes) at 1/:data:`VISIBILITY_DOWNSCALE` of the image size and counts each fruit's visible pixels.
 
-Both checks first cull whole runs of :data:`CHUNK_FACES` faces (:data:`CHUNK_VERTS` vertices) by bounding
-spheres cached on each shape (:func:`_chunks`): a run outside the image frustum, behind the lens or beyond
-the farthest fruit is never transformed, and a run far from the eye is not measured. The culls are
-conservative (spheres grown by :data:`CHUNK_SLACK_MM`) and the tests that follow are the per-triangle and
-per-vertex ones on the same numbers, so the answers are the same bits as testing every triangle; a
-hedgerow's ~2.3 M triangles then cost a fraction of a second per view.
+Both checks first cull by bounding spheres of runs of :data:`CHUNK_VERTS` vertices cached on each shape
+(:func:`_chunks`): fruit outside the image frustum are not drawn; occluder faces (blocks of
+:data:`CHUNK_FACES`, then single faces) wholly beside the pixel rectangle the drawn fruit span, behind their
+farthest vertex or at the lens are never transformed; a run far from the eye is not measured for the lens
+check. The culls are conservative (spheres grown by :data:`CHUNK_SLACK_MM`), what remains goes through the
+per-triangle and per-vertex tests on the same numbers, and a culled triangle covers no pixel a fruit could
+win, so the counts and verdicts are those of testing every triangle and vertex (tests/test_orchard_culls.py
+compares them); a hedgerow's ~2.5 M triangles then cost ~0.3 CPU s a view, most of it rasterising.
 """
 
 from __future__ import annotations
