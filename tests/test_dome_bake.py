@@ -19,7 +19,7 @@ def test_voronoi_f1_is_the_nearest_feature_point():
     c = cell[:, None, :] + offs[None]
     pts = c + np.stack([materials._hash01(c, k) for k in range(3)], -1)
     brute = np.sqrt(((pts - x[:, None, :]) ** 2).sum(-1)).min(1)
-    assert np.allclose(materials.voronoi_f1(x), brute, atol=1e-12)
+    assert np.allclose(materials.voronoi_f1(x), brute, atol=1e-5)  # float32, as Cycles
     # one uniform point per unit cell: the nearest lies within sqrt(3) and is ~0.55 away on average
     assert 0.45 < brute.mean() < 0.65 and brute.max() < np.sqrt(3)
 

@@ -76,7 +76,7 @@ def _hash01(c: np.ndarray, k: int) -> np.ndarray:
         h ^= h >> np.uint32(16)
         h *= np.uint32(m)
     h ^= h >> np.uint32(16)
-    return (h >> np.uint32(8)).astype(np.float64) / float(1 << 24)
+    return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
 
 
 def voronoi_f1(x: np.ndarray) -> np.ndarray:
@@ -84,14 +84,14 @@ def voronoi_f1(x: np.ndarray) -> np.ndarray:
     uniform random point per cell, randomness 1, Euclidean): Cycles' Voronoi F1 with its own hash, so the
     same statistics, not the same cells."""
     cell = np.floor(x)
-    local = x - cell
+    local = (x - cell).astype(np.float32)  # float32 as Cycles: half the bake's time
     cell = cell.astype(np.int64)
-    best = np.full(x.shape[:-1], np.inf)
+    best = np.full(x.shape[:-1], np.inf, np.float32)
     for off in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
         c = cell + off
-        pt = off + np.stack([_hash01(c, k) for k in range(3)], -1)
-        best = np.minimum(best, np.sqrt(((pt - local) ** 2).sum(-1)))
-    return best
+        d2 = sum((off[k] + _hash01(c, k) - local[..., k]) ** 2 for k in range(3))
+        np.minimum(best, d2, out=best)
+    return np.sqrt(best)
 
 
 def dome_bake(scale: float, size=BAKE_SIZE) -> np.ndarray:
