@@ -10,6 +10,9 @@ once; then, round by round and scene by scene, every variant of :mod:`hwangmod.r
 the other core's load). Printed per variant: render CPU s per image (min / median / max over the rounds'
 scene means) and the median ratio to the first variant within each round and scene. Labels (index, depth)
 are compared with the first variant's: they must be identical.
+
+On the shared 2-core machine these CPU seconds varied by up to 70 % between rounds (load 10-21), more than
+the variants differ: bench/instructions.py counts a render's instructions instead (load-independent).
 """
 
 from __future__ import annotations
