@@ -259,6 +259,20 @@ def _preset_variant(name: str, tmp: Path, variants) -> Path:
     return out
 
 
+def _cost_rows(preset: str, runs: list[dict]) -> list[dict]:
+    """The --cost table's rows of one preset from its runs (``cost``'s per-run dicts)."""
+    rows = []
+    rows.append(_row(f"{preset}: process CPU s", [x["cpu_s"] for x in runs], ".1f"))
+    rows.append(_row(f"{preset}: process wall s", [x["wall_s"] for x in runs], ".1f"))
+    rows.append(_row(f"{preset}: peak RSS MiB", [x["peak_rss_mb"] for x in runs], ".0f"))
+    rows.append(_row(f"{preset}: load average (1 min) before", [x["load1_before"] for x in runs], ".2f"))
+    for st in ("sample", "build", "render", "annotate", "write"):
+        rows.append(_row(f"{preset}: stage {st} CPU s", [x["stages_cpu"].get(st, 0.0) for x in runs], ".2f"))
+    for ph in ("sync+bvh", "samples+denoise", "save"):
+        rows.append(_row(f"{preset}: RGB render {ph} wall s", [x["phases_wall"][ph] for x in runs], ".2f"))
+    return rows
+
+
 def cost(args, tmp: Path) -> tuple[list[dict], dict]:
     """--cost: per preset, ``--runs`` fresh processes rendering one view at the preset's own quality."""
     import os
@@ -296,14 +310,7 @@ def cost(args, tmp: Path) -> tuple[list[dict], dict]:
     for preset in presets:
         runs = [f.result() for f in futures[preset]]
         raw[preset] = runs
-        rows.append(_row(f"{preset}: process CPU s", [x["cpu_s"] for x in runs], ".1f"))
-        rows.append(_row(f"{preset}: process wall s", [x["wall_s"] for x in runs], ".1f"))
-        rows.append(_row(f"{preset}: peak RSS MiB", [x["peak_rss_mb"] for x in runs], ".0f"))
-        rows.append(_row(f"{preset}: load average (1 min) before", [x["load1_before"] for x in runs], ".2f"))
-        for st in ("sample", "build", "render", "annotate", "write"):
-            rows.append(_row(f"{preset}: stage {st} CPU s", [x["stages_cpu"].get(st, 0.0) for x in runs], ".2f"))
-        for ph in ("sync+bvh", "samples+denoise", "save"):
-            rows.append(_row(f"{preset}: RGB render {ph} wall s", [x["phases_wall"][ph] for x in runs], ".2f"))
+        rows += _cost_rows(preset, runs)
     return rows, raw
 
 
