@@ -13,7 +13,7 @@ from hwangmod.farm.runner import render_job
 from hwangmod.scene.fruit import CULTIVAR_SIZES_MM
 
 SIZES = REPO / "meshes" / "sizes" / "models"
-PRESET = "orchard"  # the cheap orchard preset: the sapling
+PRESET = "orchard_young"  # the cheap orchard preset: the sapling
 
 
 def _job(tmp_path, fruit_lines: str, name="cv"):

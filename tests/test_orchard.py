@@ -20,6 +20,7 @@ from hwangmod.scene.presets import load_preset
 from hwangmod.scene.sampler import sample_scene
 from hwangmod.scene.spec import load_spec, posed_meshes, save_spec
 
+YOUNG = "orchard_young"  # the cheap orchard preset (one sapling, spaced neighbours); "orchard" is the hedgerow
 PARAMS = {"height_mm": 2200.0, "trunk_height_mm": 420.0, "trunk_radius_mm": 45.0, "scaffolds": 4, "crown_ratio": 1.0,
           "leaf_nodes_per_twig_segment": 0.7, "leaf_length_mm": [60.0, 110.0], "leaf_width_ratio": [0.4, 0.5],
           "petiole_mm": [10.0, 15.0]}
@@ -32,9 +33,9 @@ def _gen(seed=5, **kw):
 
 @pytest.fixture(scope="module")
 def orchard(tmp_path_factory):
-    """(job, preset, assets, [spec of scenes 0..5]) at 160x120."""
+    """(job, preset, assets, [spec of scenes 0..5]) of the young orchard preset at 160x120."""
     d = tmp_path_factory.mktemp("orchard")
-    job = load_job(write_job(d, scene="orchard", width=160, height=120, views=2))
+    job = load_job(write_job(d, scene=YOUNG, width=160, height=120, views=2))
     j = job.job
     assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
     preset = load_preset(j["scene"])
@@ -173,12 +174,12 @@ def test_views_and_label_ids(orchard):
 
 def _orchard_job(tmp_path, engine, W=96, H=72, instanced=False):
     extra = 'engine = "raster"' if engine == "raster" else "threads = 1\nfilter_width = 0.01"
-    p = write_job(tmp_path, name=engine, scenes=1, views=1, width=W, height=H, samples=2, scene="orchard",
+    p = write_job(tmp_path, name=engine, scenes=1, views=1, width=W, height=H, samples=2, scene=YOUNG,
                   extra=extra)
     if instanced:  # the orchard preset with [tree] leaf_instances = true
         preset = tmp_path / "orchard_instanced.toml"
-        preset.write_text((REPO / "scenes" / "orchard.toml").read_text().replace("[tree]\n", "[tree]\nleaf_instances = true\n"))
-        p.write_text(p.read_text().replace(str(REPO / "scenes" / "orchard.toml"), str(preset)))
+        preset.write_text((REPO / "scenes" / f"{YOUNG}.toml").read_text().replace("[tree]\n", "[tree]\nleaf_instances = true\n"))
+        p.write_text(p.read_text().replace(str(REPO / "scenes" / f"{YOUNG}.toml"), str(preset)))
     return p
 
 
@@ -257,7 +258,7 @@ def test_cycles_instanced_leaves_index_equals_raster(tmp_path):
     ("scaffolds", "[2, 3.5]", "tree.scaffolds"),
 ])
 def test_bad_tree_parameter_exit_2(tmp_path, capsys, key, value, match):
-    text = (REPO / "scenes" / "orchard.toml").read_text()
+    text = (REPO / "scenes" / f"{YOUNG}.toml").read_text()
     line = next(x for x in text.splitlines() if x.startswith(key + " ="))
     preset = tmp_path / "bad_orchard.toml"
     preset.write_text(text.replace(line, f"{key} = {value}"))
@@ -273,11 +274,11 @@ def test_bad_tree_parameter_exit_2(tmp_path, capsys, key, value, match):
 
 @pytest.mark.slow
 def test_hedgerow_preset(tmp_path, capsys):
-    """scenes/orchard_hedgerow.toml (issue 28 item 1): a raster job validates; the main tree's leaf area
+    """scenes/orchard.toml, the default orchard, a hedgerow (issue 28 item 1): a raster job validates; the main tree's leaf area
     (its mesh's triangles) over the crown's ground area is the preset's LAI; 100-600 fruit, some inside;
     row neighbours overlap the crown, the next row stands across the alley; no fruit enters any tree
     (trimesh containment of wood and leaf surface points of the main tree and every neighbour)."""
-    p = write_job(tmp_path, name="hedge", scenes=1, views=1, width=96, height=72, scene="orchard_hedgerow",
+    p = write_job(tmp_path, name="hedge", scenes=1, views=1, width=96, height=72, scene="orchard",
                   extra='engine = "raster"')
     render_job(p, progress=False)
     assert main(["validate", str(tmp_path / "out-hedge")]) == 0

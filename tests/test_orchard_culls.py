@@ -59,9 +59,9 @@ def test_spread_facets_cache_gives_the_uncached_answer():
 
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory):
-    """(job, assets, spec) of one orchard scene (hedgerow planting: instanced leaves, 100+ fruit) at 160x120."""
+    """(job, assets, spec) of one scene of the orchard preset (a hedgerow: instanced leaves, 100+ fruit), 160x120."""
     d = tmp_path_factory.mktemp("culls")
-    job = load_job(write_job(d, scene="orchard_hedgerow", width=160, height=120, views=1))
+    job = load_job(write_job(d, scene="orchard", width=160, height=120, views=1))
     j = job.job
     assets = load_assets(j["models"], j["occluders"], [1, 2], j["models_eval"])
     return job, assets, sample_scene(job.preset, job.sampling(), assets, 0)

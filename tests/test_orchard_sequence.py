@@ -22,15 +22,15 @@ FRAMES = 9
 
 
 def _job(d, name, trajectory):
-    """A 1-scene 128x96 raster job of the orchard preset with a few [orchard] pace keys, [sequence] on."""
+    """A 1-scene 128x96 raster job of the young orchard preset with a few [orchard] pace keys, [sequence] on."""
     d.mkdir(parents=True, exist_ok=True)
-    preset = (REPO / "scenes" / "orchard.toml").read_text().replace(
+    preset = (REPO / "scenes" / "orchard_young.toml").read_text().replace(
         "[orchard]\n", f"[orchard]\nframe_rate_hz = {FPS}\nalley_speed_mm_s = {SPEED}\ndrive_frames = {DRIVE}\n")
     (d / "orchard_seq.toml").write_text(preset)
-    job = write_job(d, name, scenes=1, views=FRAMES, width=128, height=96, scene="orchard",
+    job = write_job(d, name, scenes=1, views=FRAMES, width=128, height=96, scene="orchard_young",
                     extra=f'engine = "raster"\n[sequence]\nenabled = true\ntrajectory = "{trajectory}"\n'
                           f"start_mm = {START}\nend_mm = {END}\nelevation_deg = 5.0\n")
-    job.write_text(job.read_text().replace(str(REPO / "scenes" / "orchard.toml"), str(d / "orchard_seq.toml")))
+    job.write_text(job.read_text().replace(str(REPO / "scenes" / "orchard_young.toml"), str(d / "orchard_seq.toml")))
     render_job(job, progress=False)
     return d / f"out-{name}"
 
@@ -140,7 +140,7 @@ def test_an_approach_without_ripe_fruit_is_one_clear_error(tmp_path):
     from hwangmod.scene.presets import load_preset
     from hwangmod.scene.sampler import sample_scene
 
-    preset = (REPO / "scenes" / "orchard.toml").read_text().replace(
+    preset = (REPO / "scenes" / "orchard_young.toml").read_text().replace(
         'classes = ["ripe", "unripe"]\nclass_weights = [0.6, 0.4]', 'classes = ["unripe"]\nclass_weights = [1.0]')
     (tmp_path / "green.toml").write_text(preset)
     job = load_job(write_job(tmp_path, "g", views=4, extra='[sequence]\nenabled = true\ntrajectory = "approach"\n'))

@@ -28,7 +28,7 @@ SPLIT = "train_pbr"
 @pytest.fixture(scope="module")
 def ds(tmp_path_factory):
     d = tmp_path_factory.mktemp("gap")
-    job = write_job(d, "gap", scenes=2, views=2, width=160, height=120, scene="orchard", extra='engine = "raster"\n')
+    job = write_job(d, "gap", scenes=2, views=2, width=160, height=120, scene="orchard_young", extra='engine = "raster"\n')
     render_job(job, progress=False)
     return d / "out-gap"
 
