@@ -22,6 +22,9 @@ around the pole (outside it they are exactly 0, so camera rays shade bit for bit
 the micro-relief bump (three evaluations of the gland voronoi and the fine noise per hit) and the calyx
 run only for camera rays: indirect bounces that hit a fruit see its colour, blemishes and roughness on the
 smooth normal. Measured on the issue's volume job: the peel cost ~20 % of the CPU time per image before.
+:data:`NOISE_DETAIL`, :data:`INDIRECT_COLOR` and :data:`FINE_RELIEF` are cheaper settings, measured and not
+taken (defaults keep today's look): they save ~1 % of a volume image's render instructions
+(bench/instructions.py; the fruit cover ~7 % of the pixels, the background dome was the larger cost).
 """
 
 from __future__ import annotations
