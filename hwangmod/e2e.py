@@ -203,6 +203,10 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     if steps is not None and steps < 1:
         raise HwangmodError(f"--steps must be at least 1, got {steps}")
     W, H = _render_size(render_size, preset)
+    if device == "cuda":  # checked before minutes of rendering, not after them
+        from hwangmod.pose.train import resolve_device
+
+        resolve_device(device)
     root = asset_root(assets)
     if real_test is not None:
         from hwangmod.evaluate.real import load_photos

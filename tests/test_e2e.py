@@ -283,3 +283,15 @@ def test_render_size_per_preset_and_refused_sizes(tmp_path):
         with pytest.raises(HwangmodError, match=msg):
             run_e2e(tmp_path / "o", render_size=bad, trainer=None, predict=None)
     assert not (tmp_path / "o").exists()
+
+
+def test_cuda_without_a_gpu_is_refused_before_rendering(tmp_path, monkeypatch):
+    """--device cuda where torch sees no GPU: one line, and nothing rendered (it used to fail after the render)."""
+    import torch
+
+    from hwangmod.core.errors import HwangmodError
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    with pytest.raises(HwangmodError, match="--device cuda, but torch sees no CUDA GPU"):
+        run_e2e(tmp_path / "o", device="cuda", trainer=None, predict=None)
+    assert not (tmp_path / "o").exists()

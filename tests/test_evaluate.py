@@ -386,3 +386,51 @@ def test_eval_plots_have_titles(gt, tmp_path):
     assert len(paths) == 2 and all(p.exists() for p in paths)
     assert any("ADD / ADD-S" in t for t in titles[0]) and any("BOP19 recall" in t for t in titles[0])
     assert any("stem axis error" in t for t in titles[1]) and any("pose errors" in t for t in titles[1])
+
+
+def test_mspd_box_bound_never_exceeds_mspd():
+    """The image-box gap that lets the evaluator skip MSPD pairs is a lower bound of MSPD, checked on random
+    poses of an asymmetric point set and of a ring with a continuous symmetry (near and far pairs)."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    K = np.array([[600.0, 0, 319.5], [0, 600.0, 239.5], [0, 0, 1]])
+    blob = rng.normal(size=(300, 3)) * [30, 20, 10]
+    a = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    ring = np.c_[30 * np.cos(a), 30 * np.sin(a), np.zeros_like(a)]
+    ring_syms = pe.symmetry_transforms({"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]})
+    identity = (np.eye(3)[None], np.zeros((1, 3)))
+    skipped = 0
+    for pts, syms in ((blob, identity), (ring, ring_syms)):
+        sp = pe.sym_points(pts, syms)
+        be_c = pe.corners([pts.min(axis=0), pts.max(axis=0)])
+        bg_c = pe.corners([sp.reshape(-1, 3).min(axis=0), sp.reshape(-1, 3).max(axis=0)])
+        for _ in range(150):
+            Re, Rg = Rotation.random(2, random_state=rng.integers(1 << 30)).as_matrix()
+            te = np.array([*rng.uniform(-300, 300, 2), rng.uniform(300, 1500)])
+            tg = te + rng.normal(size=3) * rng.choice([5.0, 60.0, 300.0])
+            tg[2] = max(tg[2], 200.0)
+            be, bg = pe.projected_hull_box(K, Re, te, be_c), pe.projected_hull_box(K, Rg, tg, bg_c)
+            lb, e = pe.box_gap(be, bg), pe.mspd(Re, te, Rg, tg, K, pts, syms, sp)
+            assert lb <= e + 1e-9
+            skipped += lb >= 50
+    assert skipped > 20  # the bound does skip pairs
+    assert pe.projected_hull_box(K, np.eye(3), [0, 0, 5.0], pe.corners([[-10, -10, -10], [10, 10, 10]])) is None
+
+
+def test_mspd_skip_changes_no_match(gt, monkeypatch):
+    """The same report with and without the MSPD skip: estimates shifted 3-40 px sideways (some pairs match
+    at some thresholds, distant pairs are skipped)."""
+    from hwangmod.evaluate import poses
+
+    rng = np.random.default_rng(2)
+
+    def shift(g, R, t):
+        return R, np.asarray(t, float) + [rng.uniform(-1, 1) * 0.04 * t[2], 0, 0]
+
+    rows = gt_rows(gt, shift)
+    fast = evaluate_poses(rows, gt, vsd=False)
+    monkeypatch.setattr(poses.pe, "box_gap", lambda a, b: 0.0)  # no pair is skipped
+    full = evaluate_poses(rows, gt, vsd=False)
+    assert fast["recall_mspd"] == full["recall_mspd"] and fast["bop19"] == full["bop19"]
+    assert 0 < fast["bop19"]["AR_MSPD"] < 1

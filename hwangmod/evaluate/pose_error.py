@@ -138,6 +138,32 @@ def mspd(R_e, t_e, R_g, t_g, K, pts, syms, sp=None) -> float:
     return _min_over_syms(dist, len(sp), len(pts))
 
 
+def corners(box) -> np.ndarray:
+    """The 8 corners (8, 3) of an axis-aligned box given as its (min, max) rows (2, 3)."""
+    lo, hi = np.asarray(box, float)
+    return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def projected_hull_box(K, R, t, box_corners) -> np.ndarray | None:
+    """Image box (x0, y0, x1, y1), px, that holds the projection of every point of the model-frame box
+    whose ``box_corners`` are given, posed by (R, t): a box in front of the camera (every corner z > 0) is
+    convex and a perspective projection maps it into the convex hull of its projected corners. None when a
+    corner is not in front (no bound then)."""
+    c = np.asarray(box_corners, float) @ np.asarray(R, float).T + np.asarray(t, float).ravel()
+    if (c[:, 2] <= 0).any():
+        return None
+    uvw = c @ np.asarray(K, float).T
+    uv = uvw[:, :2] / uvw[:, 2:3]
+    return np.concatenate([uv.min(axis=0), uv.max(axis=0)])
+
+
+def box_gap(a, b) -> float:
+    """Distance (px) between two image boxes (x0, y0, x1, y1); 0 when they touch or overlap."""
+    dx = max(0.0, b[0] - a[2], a[0] - b[2])
+    dy = max(0.0, b[1] - a[3], a[1] - b[3])
+    return float(np.hypot(dx, dy))
+
+
 def mssd_batch(R_e, t_e, R_g, t_g, pts, syms, chunk_points: int = 2_000_000) -> np.ndarray:
     """MSSD of N pose pairs at once. In the GT frame: e_S = max_p ‖A p + b − (R_S p + t_S)‖ with
     A = R_g^T R_e, b = R_g^T (t_e − t_g), so the symmetries and points are shared by all pairs."""

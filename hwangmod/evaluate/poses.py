@@ -5,7 +5,8 @@ with ``visib_gt_min = -1``): for each target (image, object, inst_count) the ins
 estimates (ties in file order); errors against every GT of that object in the image; skips as
 ``eval_calc_errors``: MSSD = inf when the 3D bounding spheres do not overlap (centre distance >= diameter),
 VSD = 1 when their *projections* do not overlap (:func:`~hwangmod.evaluate.pose_error.overlapping_sphere_projections`),
-MSPD never skipped. Valid GTs are the inst_count most visible GTs of the object (``scene_gt_valid``);
+MSPD never skipped by the toolkit (here a pair whose exact lower bound is above the largest
+threshold is set to inf uncomputed: the same matches, see :func:`mspd_bounded`). Valid GTs are the inst_count most visible GTs of the object (``scene_gt_valid``);
 per threshold, ``pose_matching.match_poses``: greedy in decreasing score, each estimate to the unmatched
 *valid* GT with the lowest error below the threshold (strict <) -- an invalid GT never takes an estimate;
 recall = matched valid GTs / valid GTs. AR_VSD averages 10 taus x 10 thresholds, AR_MSSD and AR_MSPD 10
@@ -75,6 +76,13 @@ def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
     syms = {o: pe.symmetry_transforms(m.info) for o, m in gt.models.items()}
     sps = {o: pe.sym_points(m.pts, syms[o]) for o, m in gt.models.items()}
     scale_px = 640.0 / gt.width
+    # MSPD is computed for every (estimate, GT) pair, as the toolkit does; a pair whose error is surely above
+    # the largest threshold cannot be matched, so it is set to inf without computing it: every point of the
+    # estimate projects into its model box's image and every symmetric GT point into its own, so the gap
+    # between the two image boxes is a lower bound of MSPD (exact; :func:`mspd_bounded`).
+    boxes = {o: (pe.corners([m.pts.min(axis=0), m.pts.max(axis=0)]),
+                 pe.corners([sps[o].reshape(-1, 3).min(axis=0), sps[o].reshape(-1, 3).max(axis=0)]))
+             for o, m in gt.models.items()}
     n_valid = 0
     rec_mssd = np.zeros(len(MSSD_THRESHOLDS))
     rec_mspd = np.zeros(len(MSPD_THRESHOLDS))
@@ -93,14 +101,15 @@ def evaluate_poses(results, gt: SplitGT, vsd: bool = True) -> dict:
         K = img["K"]
         e_mssd, e_mspd, e_vsd = [], [], []
         depth = gt.depth(*key) if (vsd and ests) else None
+        cands = [gid for gid in ids if gid in valid]  # _match_count never gives an invalid GT an estimate
         for est in ests:
             rm, rp, rv = {}, {}, {}
-            for gid in ids:
+            for gid in cands:
                 g = img["gts"][gid]
                 overlap = np.linalg.norm(est["t"] - g["cam_t_m2c"]) < m.diameter
                 rm[gid] = (pe.mssd(est["R"], est["t"], g["cam_R_m2c"], g["cam_t_m2c"], m.pts, syms[obj], sps[obj])
                            if overlap else np.inf)
-                rp[gid] = pe.mspd(est["R"], est["t"], g["cam_R_m2c"], g["cam_t_m2c"], K, m.pts, syms[obj], sps[obj]) * scale_px
+                rp[gid] = mspd_bounded(est, g, K, m, syms[obj], sps[obj], boxes[obj], scale_px)
                 if depth is not None:
                     rv[gid] = vsd_pair(est, g, depth, K, m)
             e_mssd.append({g: v / m.diameter for g, v in rm.items()})
@@ -197,6 +206,17 @@ def accuracy_table(per_instance: list[dict], classes=None) -> dict:
         table["mean"] = {k: float(np.mean([v[k] for v in table.values()])) for k in keys}
         table["mean"]["instances"] = sum(v["instances"] for k, v in table.items() if k != "mean")
     return table
+
+
+def mspd_bounded(est, g, K, m, syms, sp, boxes, scale_px: float) -> float:
+    """MSPD (px at 640 px width) of one estimate against one GT, or inf when the gap between the image
+    boxes of the estimate's model box and the GT's symmetric-points box (:func:`pe.projected_hull_box`,
+    a lower bound of MSPD) is above the largest threshold, so the pair can match at no threshold."""
+    be = pe.projected_hull_box(K, est["R"], est["t"], boxes[0])
+    bg = pe.projected_hull_box(K, g["cam_R_m2c"], g["cam_t_m2c"], boxes[1])
+    if be is not None and bg is not None and pe.box_gap(be, bg) * scale_px >= max(MSPD_THRESHOLDS):
+        return np.inf
+    return pe.mspd(est["R"], est["t"], g["cam_R_m2c"], g["cam_t_m2c"], K, m.pts, syms, sp) * scale_px
 
 
 def vsd_pair(est, g, depth, K, m, render_shift: float = 0.0) -> list[float]:
