@@ -90,6 +90,10 @@ E2E_PRESETS = ("orchard", "volume")  # --preset: the multi-fruit domain trained 
 # (phi 1: 160x128) whatever it is; the stem stage crops the full-resolution image (docs/benchmarks.md, issue 29)
 RENDER_SIZE = {"orchard": (160, 120), "volume": (160, 120)}
 SPP = 8
+# multi-fruit scenes per budget-minute relative to the volume's 10: a hedgerow scene (the orchard default) costs
+# 19 CPU s to sample, build and render at 160x120, 8 spp, 2 views, against 4 for the sapling it replaced
+# (orchard_young; docs/benchmarks.md), so 0.2 keeps the orchard proof's render CPU where the sapling's was
+SCENE_SHARE = {"orchard": 0.2, "volume": 1.0}
 ROLE_SEED = {"train-single": 1, "train-multi": 2, "test-single": 3, "test-multi": 4}  # job seed = 4 e2e-seed + this
 
 
@@ -225,14 +229,17 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
     n_train = scenes or max(20, int(10 * budget_min))  # per preset
     n_test = max(10, n_train // 5)
+    # the multi-fruit scenes: as many per budget-minute as keep the render's share of the budget (--scenes wins)
+    n_multi = scenes or max(20, int(10 * budget_min * SCENE_SHARE[preset]))
+    n_test_multi = max(10, n_multi // 5)
     # 2 views per scene; ~2 % of single fruit fall under visib 0.1 (a measured run: 294 of 300), hence 10 % more
     n_test_single = n_test if scenes else max(n_test, -(-SINGLE_TEST_INSTANCES * 11 // 20))
     spp = SPP
     with phases("render"):
         for name, pre, n, split in (("train-single", "single", n_train, "train_pbr"),
-                                    ("train-multi", preset, n_train, "train_pbr"),
+                                    ("train-multi", preset, n_multi, "train_pbr"),
                                     ("test-single", "single", n_test_single, "test"),
-                                    ("test-multi", preset, n_test, "test")):
+                                    ("test-multi", preset, n_test_multi, "test")):
             job = _job(out / f"{name}.toml", pre, out / name, n, seeds[name], split, engine, W, H, spp, root)
             render_job(job, progress=progress)
         train_root = out / "train"

@@ -3,6 +3,7 @@ errors (re-derived here from the GT files, without the evaluator), the same seed
 disjoint training and test data, predictions that read no ground truth, and the real-photo test."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -295,3 +296,35 @@ def test_cuda_without_a_gpu_is_refused_before_rendering(tmp_path, monkeypatch):
     with pytest.raises(HwangmodError, match="--device cuda, but torch sees no CUDA GPU"):
         run_e2e(tmp_path / "o", device="cuda", trainer=None, predict=None)
     assert not (tmp_path / "o").exists()
+
+
+def test_budget_sizes_the_multi_fruit_sets_by_the_presets_cost(tmp_path, monkeypatch):
+    """Without --scenes, the hedgerow (orchard) gets SCENE_SHARE of the volume's scenes per budget-minute
+    (its scenes cost ~5x); --scenes sets every part alike. The job files say how many were asked for."""
+    import tomllib
+
+    from hwangmod import e2e
+    from hwangmod.farm import runner
+
+    class Stop(Exception):
+        pass
+
+    def counts(preset, scenes):
+        asked = {}
+
+        def fake(job, progress=True):
+            spec = tomllib.loads(Path(job).read_text())["job"]
+            asked[Path(spec["output"]).name] = spec["scenes"]
+            if len(asked) == 4:
+                raise Stop
+
+        monkeypatch.setattr(runner, "render_job", fake)
+        with pytest.raises(Stop):
+            run_e2e(tmp_path / f"{preset}{scenes}", budget_min=15, scenes=scenes, engine="raster", preset=preset,
+                    trainer=None, predict=None, progress=False)
+        return asked
+
+    vol, orc = counts("volume", None), counts("orchard", None)
+    assert vol["train-multi"] == vol["train-single"] == orc["train-single"] == 150
+    assert orc["train-multi"] == int(150 * e2e.SCENE_SHARE["orchard"]) == 30 and orc["test-multi"] == 10
+    assert set(counts("orchard", 4).values()) <= {4, 10}

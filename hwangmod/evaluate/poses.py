@@ -2,7 +2,8 @@
 
 BOP19, rule for rule as the toolkit's ``eval_bop19_pose.py`` (``eval_calc_errors`` + ``eval_calc_scores``
 with ``visib_gt_min = -1``): for each target (image, object, inst_count) the inst_count highest-scoring
-estimates (ties in file order); errors against every GT of that object in the image; skips as
+estimates (ties in file order); errors against the valid GTs of that object in the image (the toolkit
+computes them against every GT, but its matching gives only a valid GT an estimate: the same result); skips as
 ``eval_calc_errors``: MSSD = inf when the 3D bounding spheres do not overlap (centre distance >= diameter),
 VSD = 1 when their *projections* do not overlap (:func:`~hwangmod.evaluate.pose_error.overlapping_sphere_projections`),
 MSPD never skipped by the toolkit (here a pair whose exact lower bound is above the largest
