@@ -187,7 +187,8 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     """Render, train, predict, evaluate (see the module docstring) -> the report (also OUT/report.json).
 
     ``trainer(root, split, phi=, out=, seed=, threads=, progress=, input=, device=)`` must offer
-    ``fit(epochs=, budget_s=, max_steps=)`` -> history, ``size``, ``ds``, ``epoch``, ``step`` and ``device``;
+    ``fit(epochs=, budget_s=, max_steps=)`` -> history, ``size``, ``ds``, ``epoch``, ``step`` and ``device``
+    (and may offer ``check_device(device)``, called before anything is rendered);
     ``predict(run_dir, dataset, split, csv, threads=, depth_fit=)`` writes a BOP19 results CSV and returns
     {"fps", "detections", ...}; ``depth_fit`` None is the model's own way (refit t from depth for rgbd
     models), True / False force it. Every data set carries depth_noisy (the D435 model): rgbd trains on it.
@@ -207,10 +208,9 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     if steps is not None and steps < 1:
         raise HwangmodError(f"--steps must be at least 1, got {steps}")
     W, H = _render_size(render_size, preset)
-    if device == "cuda":  # checked before minutes of rendering, not after them
-        from hwangmod.pose.train import resolve_device
-
-        resolve_device(device)
+    check_device = getattr(trainer, "check_device", None)
+    if check_device is not None:  # --device checked before minutes of rendering, not after them
+        check_device(device)
     root = asset_root(assets)
     if real_test is not None:
         from hwangmod.evaluate.real import load_photos

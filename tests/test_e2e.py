@@ -291,10 +291,11 @@ def test_cuda_without_a_gpu_is_refused_before_rendering(tmp_path, monkeypatch):
     import torch
 
     from hwangmod.core.errors import HwangmodError
+    from hwangmod.pose.train import Trainer
 
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
     with pytest.raises(HwangmodError, match="--device cuda, but torch sees no CUDA GPU"):
-        run_e2e(tmp_path / "o", device="cuda", trainer=None, predict=None)
+        run_e2e(tmp_path / "o", device="cuda", trainer=Trainer, predict=None)
     assert not (tmp_path / "o").exists()
 
 

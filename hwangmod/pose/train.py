@@ -219,6 +219,8 @@ class Trainer:
                                                               "train_scenes": train_scenes, "val_scenes": self.val_scenes}))
 
     # ------------------------------------------------------------------ data
+    check_device = staticmethod(resolve_device)  # hwangmod.e2e asks it before rendering
+
     def _loader(self, ds, order, epoch: int, augment: bool = True):
         samples = _Samples(self)
         samples.ds, samples.augment = ds, self.augment and augment
