@@ -189,6 +189,10 @@ class EfficientPose(nn.Module):
         for r in self.refine:
             nn.init.zeros_(r[-1].weight)
             nn.init.zeros_(r[-1].bias)
+        # channels-last (NHWC) weights and activations: oneDNN's CPU convolutions run a training step of
+        # 16 x 160x128 (phi 1, one thread) in 0.49 instead of 0.65 CPU s (docs/benchmarks.md); the values
+        # of the weights (and the state dict's) are those of the default layout
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, x) -> dict:
         """x (B, 3 or 5, H, W): RGB in [0, 1] (+ depth m, valid) -> per stride-8 cell: cls logits (B, C, h, w),
@@ -196,6 +200,7 @@ class EfficientPose(nn.Module):
         mean = x.new_tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
         std = x.new_tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
         x = torch.cat([(x[:, :3] - mean) / std, x[:, 3:]], 1) if x.shape[1] > 3 else (x - mean) / std
+        x = x.contiguous(memory_format=torch.channels_last)
         feats = self.backbone(x)
         p = [lat(f) for lat, f in zip(self.lateral, feats)]
         for layer in self.bifpn:
