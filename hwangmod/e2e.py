@@ -86,9 +86,12 @@ def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str,
 
 
 E2E_PRESETS = ("orchard", "volume")  # --preset: the multi-fruit domain trained and tested (orchard: the default)
-# the rendered image (W, H) px per --preset (--render-size overrides): the detector sees it at its input size
-# (phi 1: 160x128) whatever it is; the stem stage crops the full-resolution image (docs/benchmarks.md, issue 29)
+# the rendered image (W, H) px per --preset (--render-size overrides); the stem stage crops the full-resolution
+# image (docs/benchmarks.md, issue 29)
 RENDER_SIZE = {"orchard": (160, 120), "volume": (160, 120)}
+# a render with a longer side than this is seen by the detector at its own scale (long_side = its long side)
+# and trained on windows of the phi's own input size (crop "auto"): more pixels per fruit, the same CPU per step
+NATIVE_ABOVE = 160
 SPP = 8
 # multi-fruit scenes per budget-minute relative to the volume's 10: a hedgerow scene (the orchard default) costs
 # 19 CPU s to sample, build and render at 160x120, 8 spp, 2 views, against 4 for the sapling it replaced
@@ -186,7 +189,8 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
             real_test=None, predict_images=None, assets=None, render_size=None) -> dict:
     """Render, train, predict, evaluate (see the module docstring) -> the report (also OUT/report.json).
 
-    ``trainer(root, split, phi=, out=, seed=, threads=, progress=, input=, device=)`` must offer
+    ``trainer(root, split, phi=, out=, seed=, threads=, progress=, input=, device=)`` (and, for a render
+    longer than :data:`NATIVE_ABOVE` px, ``long_side=`` its long side and ``crop="auto"``) must offer
     ``fit(epochs=, budget_s=, max_steps=)`` -> history, ``size``, ``ds``, ``epoch``, ``step`` and ``device``
     (and may offer ``check_device(device)``, called before anything is rendered);
     ``predict(run_dir, dataset, split, csv, threads=, depth_fit=)`` writes a BOP19 results CSV and returns
@@ -249,13 +253,14 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     reserve = 90.0  # seconds kept for prediction and evaluation
     budget_s = None if steps else max(30.0, budget_min * 60 - t_render - reserve)
     with phases("train"):
+        native = {"long_side": max(W, H), "crop": "auto"} if max(W, H) > NATIVE_ABOVE else {}
         model = trainer(train_root, "train_pbr", phi=phi, out=out / "run", seed=seed, threads=threads,
-                        progress=progress, input=input, device=device)
+                        progress=progress, input=input, device=device, **native)
         hist = model.fit(epochs=10_000, budget_s=budget_s, max_steps=steps)
     t_train = time.perf_counter() - t_start - t_render
     rep = {"preset": preset, "input": input, "device": str(getattr(model, "device", "cpu")), "seed": seed,
            "seeds": seeds, "engine": engine, "image_size": [W, H], "samples": spp,
-           "network_input": list(model.size), "phi": phi, "threads": threads,
+           "network_input": list(model.size), "train_crop": getattr(model, "crop", None), "phi": phi, "threads": threads,
            "train_images": len(model.ds), "epochs": model.epoch, "steps": model.step, "steps_asked": steps,
            "stem_stage": getattr(model, "stem_info", None),
            "budget_s": budget_s, "final_loss": hist[-1]["loss"] if hist else None, "render_s": t_render,
@@ -367,8 +372,9 @@ def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_preset
     for preset in train_presets:
         t = time.perf_counter()
         with phases("train"):
+            native = {"long_side": max(W, H), "crop": "auto"} if max(W, H) > NATIVE_ABOVE else {}
             model = trainer(out / f"train-{preset}", "train_pbr", phi=phi, out=out / f"run-{preset}", seed=seed,
-                            threads=threads, progress=progress, input=input, device=device)
+                            threads=threads, progress=progress, input=input, device=device, **native)
             model.fit(epochs=10_000, max_steps=steps)
         train_s[preset] = time.perf_counter() - t
         table[preset] = {}
@@ -411,7 +417,9 @@ def format_report(rep: dict) -> str:
     lines = [
         f"data: {rep['engine']} {rep['image_size'][0]}x{rep['image_size'][1]}, {rep['train_images']} training images "
         f"(single + {rep.get('preset', 'volume')}); network phi={rep['phi']} at {rep['network_input'][0]}x"
-        f"{rep['network_input'][1]}, input {rep['input']}, {rep['device']}, {steps}, {rep['epochs']} epochs",
+        f"{rep['network_input'][1]}" + (f" (trained on {rep['train_crop'][0]}x{rep['train_crop'][1]} windows)"
+                                         if rep.get("train_crop") else "")
+        + f", input {rep['input']}, {rep['device']}, {steps}, {rep['epochs']} epochs",
         f"single-fruit test: ADD-S@10% {rep['ADD-S@10%']:.1f}% over {rep['ADD-S@10%_instances']} instances{ci}",
         f"  stem axis: {_err(rep.get('stem_axis_err_deg'), 'deg', 'within_15')}",
         f"  translation: {_err(rep.get('t_err_mm'), 'mm', 'within_10pct_diameter')}",

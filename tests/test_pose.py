@@ -209,7 +209,7 @@ def test_training_box_target_is_the_evaluators_projected_box():
     assert np.allclose(projected_box(K, R, t, pts), want, atol=1e-9)
     mp = ModelPoints({1: pts}, {1: 60.0}, {1: False})
     enc = encode({"K": K, "obj_ids": [1], "R": [R], "t": [t], "visib_fract": [0.9]}, 160, 120, mp, 2)
-    (e,) = enc["inst"]
+    (e,) = [e for e in enc["inst"] if e["centre"]]
     j, i = e["cell"]
     cx, cy = (i + 0.5) * STRIDE, (j + 0.5) * STRIDE
     d = np.exp(e["box"]) * STRIDE

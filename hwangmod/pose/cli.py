@@ -25,6 +25,9 @@ def add_parser(sub) -> None:
     p.add_argument("--preset", choices=["paper"], help="paper: phi 0 at 512 px, 80/20 split by scene, 6D augmentation")
     p.add_argument("--phi", type=int, default=None, help="compound scaling coefficient (default 0 = smallest)")
     p.add_argument("--long-side", type=int, default=None, help="network input long side in px (default 128 + 32 phi)")
+    p.add_argument("--crop", metavar="WxH", default=None,
+                   help="train on random WxH windows of the network input at its scale (multiples of 32; auto: "
+                   "the phi's own input size), predict on whole images: a large --long-side at a small one's CPU")
     p.add_argument("--val", type=float, default=None, help="fraction of scenes held out for a validation loss")
     p.add_argument("--input", choices=["rgb", "rgbd"], default="rgb",
                    help="rgbd: depth_noisy (or depth) as two more input channels")
@@ -66,7 +69,8 @@ def add_parser(sub) -> None:
                    help="the multi-fruit scenes trained and tested beside single fruit (default orchard)")
     e.add_argument("--steps", type=int, help="train exactly this many steps (load-independent) instead of the budget")
     e.add_argument("--render-size", metavar="WxH", help="rendered image size (default per preset: "
-                   "hwangmod.e2e.RENDER_SIZE); the detector sees it at its input size, the stem stage at full size")
+                   "hwangmod.e2e.RENDER_SIZE); longer than 160 px, the detector sees it at its own scale and "
+                   "trains on windows of its phi's input size")
     e.add_argument("--real-test", metavar="DIR", help="also test on real photos with COCO boxes (recall, precision, "
                    "AP50, ripeness, contact sheet); trains an rgb model")
     e.add_argument("--input", choices=["rgb", "rgbd"], default=None,
@@ -92,10 +96,11 @@ def run_train(args) -> int:
         raise HwangmodError("need 0 <= --val < 1, --long-side >= 32, --workers >= 0")
     tr = Trainer(args.dataset, args.split, phi=phi, out=args.out, seed=args.seed, batch=args.batch,
                  lr=args.lr, threads=args.threads, input=args.input, device=args.device, workers=args.workers,
-                 long_side=long_side, val_fraction=val,
+                 long_side=long_side, val_fraction=val, crop=args.crop,
                  **({} if args.stem_ratio is None else {"stem_ratio": args.stem_ratio}))
     print(f"training on {tr.device} ({'mixed precision, ' if tr.amp else ''}{tr.workers} loader workers): "
-          f"{len(tr.ds)} images at {tr.size[0]}x{tr.size[1]}, input {args.input}"
+          f"{len(tr.ds)} images at {tr.size[0]}x{tr.size[1]}"
+          + (f" (windows of {tr.crop[0]}x{tr.crop[1]})" if tr.crop else "") + f", input {args.input}"
           + (f", {len(tr.val_ds)} held out" if tr.val_ds is not None else ""))
     if args.resume:
         tr.load(Path(args.out) / "last.pt")

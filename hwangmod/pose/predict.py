@@ -1,6 +1,7 @@
 """Inference: one image -> detections (class, box, R, t, score); a split -> BOP19 results CSV.
 
-Decoding: class heatmap peaks (3x3 max-pool suppression, score >= ``min_score``, at most ``max_det``);
+Decoding: class heatmap peaks (3x3 max-pool suppression per class; at a cell only its hottest class; score
+>= ``min_score``, at most ``max_det``);
 at each peak the centre pixel (cell centre + offset), depth exp(·)·1000 mm and the intrinsics give t
 (:func:`hwangmod.pose.geometry.translation_from_centre`), the axis-angle head gives R, the box head the
 amodal box. Coordinates come back in the caller's image (the network works on a resized copy with
@@ -44,12 +45,18 @@ class Detection:
     t: np.ndarray  # (3,) mm
 
 
-def decode(out: dict, K_net: np.ndarray, min_score: float = 0.3, max_det: int = 30, class_obj_ids=(1, 2)) -> list[tuple]:
+MAX_DETECTIONS = 100  # per image (BOP's 2D-detection limit); a hedgerow image at 160x120 holds up to 85 fruit of visib >= 0.1
+
+
+def decode(out: dict, K_net: np.ndarray, min_score: float = 0.3, max_det: int = MAX_DETECTIONS,
+           class_obj_ids=(1, 2)) -> list[tuple]:
     """Network outputs of one image -> [(obj_id, score, box_net, R, t)] (box in network pixels); heatmap
     channel c is reported as obj_id ``class_obj_ids[c]`` (the training set's class map)."""
+    # a cell gives one detection, of its hottest class (a fruit is ripe or unripe, not both): per-class peaks
+    # alone made a quarter of the detections an other-class copy of a fruit (volume test, precision 0.59 -> 0.79)
     heat = torch.sigmoid(out["cls"][0])
     peak = torch.nn.functional.max_pool2d(heat[None], 3, 1, 1)[0]
-    keep = (heat == peak) & (heat >= min_score)
+    keep = (heat == peak) & (heat >= min_score) & (heat == heat.max(0, keepdim=True).values)
     c, j, i = torch.nonzero(keep, as_tuple=True)
     if len(c) == 0:
         return []

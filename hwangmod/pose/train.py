@@ -10,6 +10,9 @@ evaluators and the tracker use.
 Loss = focal(heatmap) + box + 5·(offset + log depth) + transformation loss / diameter + stem loss, the stem
 loss being 1 − cos between the predicted and the GT stem axis R·ẑ (:func:`hwangmod.pose.losses.stem_axis_loss`):
 ADD-S on a near-sphere barely sees a tilt of the stem, this term sees nothing else.
+With ``crop`` (w, h) each training sample is a random window of that size of the network-size image, at
+its scale (K's principal point moved; :func:`crop_window`): a large input (``long_side``) at the cost per
+step of a small one; prediction runs on the whole input (the network is fully convolutional).
 With ``stem_ratio`` > 0 the stem stage (:mod:`hwangmod.pose.stem_stage`) trains after the detector, that
 many steps per detector step, into OUT/stem.pt (off by default).
 Deterministic for a seed (torch and numpy seeded; single-process loading; the order of images per epoch
@@ -47,6 +50,7 @@ from hwangmod.pose.stem_stage import STEM_FILE  # noqa: E402
 LOSS_POINTS = 128
 STEM_WEIGHT = 1.0  # weight of the stem-axis loss (1 - cos; 0.13 at a 30 deg tilt)
 STEM_RATIO = 0.0  # stem-stage steps (pose/stem_stage.py) per detector step; 0 (default): none (opt-in, docs/trainer.md)
+NEIGHBOUR_REACH = 1  # cells around an object's centre cell that regress it too (encode; 0: the centre cell alone)
 STEM_SHARE = 0.1  # with a time budget: the share of it the stem stage gets (after the detector)
 
 
@@ -76,14 +80,26 @@ class ModelPoints:
                    {int(o): v["symmetric"] for o, v in d.items()})
 
 
+def _cell_target(j: int, i: int, u: float, v: float, box, o: int, R, t, centre: bool) -> dict:
+    """The regression targets of the object (projected centre (u, v), box, pose) at cell (j, i)."""
+    cxp, cyp = (i + 0.5) * STRIDE, (j + 0.5) * STRIDE
+    dist = np.maximum([cxp - box[0], cyp - box[1], box[2] - cxp, box[3] - cyp], 0.5) / STRIDE
+    return {"cell": (j, i), "obj": int(o), "box": np.log(dist), "off": (u / STRIDE - i - 0.5, v / STRIDE - j - 0.5),
+            "logz": math.log(t[2] / 1000.0), "R": R, "t": t, "centre": centre}
+
+
 def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_visib: float = 0.1,
-           classes=None) -> dict:
+           classes=None, reach: int = NEIGHBOUR_REACH) -> dict:
     """Targets of one (network-size) sample; see the module docstring. The heatmap channel of an instance
-    is its class index in ``classes`` (the dataset's ClassMap: ripe 0, unripe 1; default obj_id - 1)."""
+    is its class index in ``classes`` (the dataset's ClassMap: ripe 0, unripe 1; default obj_id - 1).
+    ``reach``: the cells up to this many cells from an object's centre cell whose centres lie inside its
+    box regress it too (``centre`` False; each such cell goes to the object whose centre is nearest, never
+    to one when it is another's centre cell), so a heatmap peak one cell off still decodes the right
+    centre, box and pose."""
     w, h = W // STRIDE, H // STRIDE
     hm = np.zeros((num_classes, h, w), np.float32)
     K = item["K"]
-    inst = []
+    inst, objs = [], []
     for o, R, t, vf in zip(item["obj_ids"], item["R"], item["t"], item["visib_fract"]):
         if vf < min_visib or o not in mp.pts or t[2] <= 1.0:
             continue
@@ -102,16 +118,47 @@ def encode(item: dict, W: int, H: int, mp: ModelPoints, num_classes: int, min_vi
             continue
         hm[c] = np.maximum(hm[c], g)
         hm[c, j, i] = 1.0
-        cxp, cyp = (i + 0.5) * STRIDE, (j + 0.5) * STRIDE
-        dist = np.maximum([cxp - box[0], cyp - box[1], box[2] - cxp, box[3] - cyp], 0.5) / STRIDE
-        inst.append({"cell": (j, i), "obj": int(o), "box": np.log(dist), "off": (u / STRIDE - i - 0.5, v / STRIDE - j - 0.5),
-                     "logz": math.log(t[2] / 1000.0), "R": R, "t": t})
+        inst.append(_cell_target(j, i, u, v, box, o, R, t, True))
+        objs.append((j, i, u, v, box, o, R, t))
+    centres = {e["cell"] for e in inst}
+    near: dict = {}  # cell -> (squared distance of the object's centre from the cell centre, object index)
+    for k, (j, i, u, v, box, *_rest) in enumerate(objs):
+        for jj in range(max(0, j - reach), min(h, j + reach + 1)):
+            for ii in range(max(0, i - reach), min(w, i + reach + 1)):
+                cx, cy = (ii + 0.5) * STRIDE, (jj + 0.5) * STRIDE
+                if (jj, ii) in centres or not (box[0] <= cx <= box[2] and box[1] <= cy <= box[3]):
+                    continue
+                d2 = (cx - u) ** 2 + (cy - v) ** 2
+                if (jj, ii) not in near or d2 < near[(jj, ii)][0]:
+                    near[(jj, ii)] = (d2, k)
+    for (jj, ii), (_, k) in sorted(near.items()):
+        j, i, u, v, box, o, R, t = objs[k]
+        inst.append(_cell_target(jj, ii, u, v, box, o, R, t, False))
     return {"hm": hm, "inst": inst, "K": K}
 
 
 PRESETS = {  # ``hwangmod train --preset``: the paper's set-up (EfficientPose phi 0 at 512 px, 80/20 split, 6D aug)
     "paper": {"phi": 0, "long_side": 512, "val_fraction": 0.2, "augment": True},
 }
+
+
+def check_crop(crop, size, default=None) -> tuple[int, int] | None:
+    """``crop`` (w, h) or "WxH" (None: train on whole images; "auto": ``default``, the input size of the
+    phi without ``long_side``, when it is smaller than ``size``) -> (w, h), multiples of 32 no larger than
+    the network input ``size``; anything else is one line naming ``--crop``."""
+    if crop == "auto":
+        fits = default is not None and default[0] <= size[0] and default[1] <= size[1]
+        crop = tuple(default) if fits and tuple(default) != tuple(size) else None
+    if crop is None:
+        return None
+    try:
+        cw, ch = (int(v) for v in (crop.lower().split("x") if isinstance(crop, str) else crop))
+    except (ValueError, TypeError):
+        raise HwangmodError(f"--crop must be WxH in network pixels (e.g. 160x128), got {crop!r}") from None
+    if cw % 32 or ch % 32 or not (32 <= cw <= size[0] and 32 <= ch <= size[1]):
+        raise HwangmodError(f"--crop must be multiples of 32 px within the {size[0]}x{size[1]} network input, "
+                            f"got {cw}x{ch}")
+    return cw, ch
 
 
 def resolve_device(device: str = "auto") -> str:
@@ -144,6 +191,7 @@ class _Samples(torch.utils.data.Dataset):
         self.ds, self.size, self.mp, self.cfg = tr.ds, tr.size, tr.mp, tr.cfg
         self.seed, self.augment, self.min_visib, self.classes = tr.seed, tr.augment, tr.min_visib, tr.classes
         self.scale_range = (1.0, 1.0) if tr.cfg.input == "rgbd" else (0.85, 1.2)
+        self.crop = tr.crop
 
     def __len__(self) -> int:
         return len(self.ds)
@@ -162,8 +210,37 @@ class _Samples(torch.utils.data.Dataset):
                 depth = a[4] if depth is not None else None
             it["image"] = augment_colour(img, rng)
         W, H = self.size
-        enc = encode(it, W, H, self.mp, self.cfg.num_classes, self.min_visib, self.classes)
+        if self.crop is not None:
+            it, depth = crop_window(it, depth, self.crop, rng, self.min_visib)
+            W, H = self.crop
+        enc = encode(it, W, H, self.mp, self.cfg.num_classes, self.min_visib, self.classes, NEIGHBOUR_REACH)
         return network_input(it["image"], depth, self.cfg.input), enc["hm"], enc["inst"], enc["K"]
+
+
+def crop_window(item: dict, depth, crop: tuple[int, int], rng, min_visib: float = 0.1) -> tuple[dict, object]:
+    """A random ``crop`` (w, h) px window of a network-size sample, at the image's own scale: the image and
+    depth sliced, K's principal point moved by the window's corner (the poses stay: the camera is the
+    same, only its image is cut). The window holds the projected centre of one fruit drawn at random
+    among those with visib >= ``min_visib`` in the image (uniform over such windows; any window when there
+    is none), so a window of a one-fruit image is never empty. A fruit whose projected centre leaves the
+    window is no target (:func:`encode`). -> (item, depth)."""
+    H, W = item["image"].shape[:2]
+    cw, ch = crop
+    K0 = np.asarray(item["K"], float)
+    cs = [project_cam(K0, np.asarray(t, float).reshape(1, 3))[0][0] for t, vf in zip(item["t"], item["visib_fract"])
+          if vf >= min_visib and t[2] > 1.0]
+    cs = [(u, v) for u, v in cs if 0 <= u < W and 0 <= v < H]
+    xr, yr = (0, W - cw), (0, H - ch)
+    if cs:
+        u, v = cs[int(rng.integers(len(cs)))]
+        xr = (max(0, int(u) - cw + 1), min(W - cw, int(u)))
+        yr = (max(0, int(v) - ch + 1), min(H - ch, int(v)))
+    x0, y0 = int(rng.integers(xr[0], xr[1] + 1)), int(rng.integers(yr[0], yr[1] + 1))
+    K = np.array(item["K"], float, copy=True)
+    K[0, 2] -= x0
+    K[1, 2] -= y0
+    item = {**item, "image": item["image"][y0:y0 + ch, x0:x0 + cw], "K": K}
+    return item, (None if depth is None else depth[y0:y0 + ch, x0:x0 + cw])
 
 
 def _collate(samples):
@@ -180,7 +257,7 @@ class Trainer:
 
     def __init__(self, dataset_root, split="train", phi=0, out="runs/pose", seed=0, batch=16, lr=2e-3,
                  threads=1, min_visib=0.1, augment=True, progress=True, input="rgb", device="cpu", workers=None,
-                 long_side=None, val_fraction=0.0, stem_ratio=STEM_RATIO):
+                 long_side=None, val_fraction=0.0, stem_ratio=STEM_RATIO, crop=None):
         from hwangmod.data import BopDataset
 
         torch.set_num_threads(max(1, int(threads)))
@@ -193,6 +270,7 @@ class Trainer:
         probe = BopDataset(dataset_root, split, depth=depth)
         W0, H0 = (int(x) for x in probe[0]["image"].shape[1::-1])
         self.size = input_size(self.cfg, W0, H0)
+        self.crop = check_crop(crop, self.size, input_size(PoseConfig(phi=phi, input=input), W0, H0))
         all_scenes = sorted({sl.scene_id for sl, *_ in probe.items})
         self.val_scenes = held_out_scenes(all_scenes, val_fraction, seed)
         train_scenes = [s for s in all_scenes if s not in self.val_scenes]
@@ -224,6 +302,7 @@ class Trainer:
     def _loader(self, ds, order, epoch: int, augment: bool = True):
         samples = _Samples(self)
         samples.ds, samples.augment = ds, self.augment and augment
+        samples.crop = self.crop if augment else None  # validation: whole images
         keys = [(epoch, int(i)) for i in order]
         batches = [keys[k:k + self.batch] for k in range(0, len(keys), self.batch)]
         return torch.utils.data.DataLoader(samples, batch_sampler=batches, collate_fn=_collate,
