@@ -267,10 +267,21 @@ def test_checkpoint_round_trip_resume_and_determinism(ds, tmp_path):
         assert torch.equal(a.model(x)["trans"], p.model(x)["trans"])
 
 
+def test_train_steps_is_exact_and_crop_reaches_the_trainer(ds, tmp_path, capsys):
+    assert main(["train", str(ds), "--out", str(tmp_path / "r"), "--steps", "5", "--batch", "2", "--crop", "96x64",
+                 "--phi", "1"]) == 0
+    ck = torch.load(tmp_path / "r" / "final.pt", weights_only=False)
+    assert ck["step"] == 5 and ck["epoch"] == 2  # 6 images, batches of 2: 3 steps per epoch
+    assert tuple(ck["size"]) == (160, 128)  # the whole input is kept for prediction
+    assert "windows of 96x64" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("argv,msg", [
     (["train", "/nonexistent", "--out", "{tmp}/r"], "dataset folder not found"),
     (["train", "{ds}", "--split", "test", "--out", "{tmp}/r"], "split 'test' not found"),
     (["train", "{ds}", "--out", "{tmp}/r", "--epochs", "0"], "--epochs >= 1"),
+    (["train", "{ds}", "--out", "{tmp}/r", "--steps", "0"], "--steps >= 1"),
+    (["train", "{ds}", "--out", "{tmp}/r", "--crop", "100x64"], "--crop must be multiples of 32"),
     (["predict", "{tmp}/missing-run", "{ds}", "--out", "{tmp}/x.csv"], "checkpoint not found"),
     (["e2e", "--budget-min", "0", "--out", "{tmp}/e"], "--budget-min must be positive"),
 ])

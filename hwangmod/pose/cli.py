@@ -42,6 +42,8 @@ def add_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the weights, batches and augmentation")
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads (default 1)")
     p.add_argument("--budget-min", type=float, help="stop after this many minutes")
+    p.add_argument("--steps", type=int, default=None,
+                   help="train exactly this many steps (the LR schedule spans them; load-independent) instead of --epochs")
     p.add_argument("--stem-ratio", type=float, default=None,
                    help="stem-stage steps per detector step (default 0: none; e.g. 1; docs/trainer.md)")
     p.set_defaults(func=run_train)
@@ -90,8 +92,8 @@ def run_train(args) -> int:
     phi = args.phi if args.phi is not None else preset.get("phi", 0)
     long_side = args.long_side if args.long_side is not None else preset.get("long_side")
     val = args.val if args.val is not None else preset.get("val_fraction", 0.0)
-    if args.epochs < 1 or args.batch < 1 or phi < 0 or args.threads < 1:
-        raise HwangmodError("need --epochs >= 1, --batch >= 1, --phi >= 0, --threads >= 1")
+    if args.epochs < 1 or args.batch < 1 or phi < 0 or args.threads < 1 or (args.steps is not None and args.steps < 1):
+        raise HwangmodError("need --epochs >= 1, --steps >= 1, --batch >= 1, --phi >= 0, --threads >= 1")
     if not 0 <= val < 1 or (long_side is not None and long_side < 32) or (args.workers or 0) < 0:
         raise HwangmodError("need 0 <= --val < 1, --long-side >= 32, --workers >= 0")
     tr = Trainer(args.dataset, args.split, phi=phi, out=args.out, seed=args.seed, batch=args.batch,
@@ -104,7 +106,8 @@ def run_train(args) -> int:
           + (f", {len(tr.val_ds)} held out" if tr.val_ds is not None else ""))
     if args.resume:
         tr.load(Path(args.out) / "last.pt")
-    h = tr.fit(args.epochs, None if args.budget_min is None else args.budget_min * 60)
+    epochs = 10**9 if args.steps is not None else args.epochs  # --steps: as many epochs as the steps take
+    h = tr.fit(epochs, None if args.budget_min is None else args.budget_min * 60, max_steps=args.steps)
     last = h[-1] if h else {"loss": float("nan"), "epoch": tr.epoch}
     val_loss = f", validation loss {last['val_loss']:.4f}" if "val_loss" in last else ""
     print(f"trained {tr.epoch} epochs ({tr.step} steps), loss {last['loss']:.4f}{val_loss} -> {args.out}/final.pt")
