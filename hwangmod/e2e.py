@@ -88,15 +88,20 @@ def _job(path: Path, preset: str, out: Path, scenes: int, seed: int, split: str,
 E2E_PRESETS = ("orchard", "volume")  # --preset: the multi-fruit domain trained and tested (orchard: the default)
 # the rendered image (W, H) px per --preset (--render-size overrides); the stem stage crops the full-resolution
 # image (docs/benchmarks.md, issue 29)
-RENDER_SIZE = {"orchard": (160, 120), "volume": (160, 120)}
+# 320x240, seen at its own scale (NATIVE_ABOVE): at 160x120 the hedgerow's median fruit is 6 px (two thirds under
+# 8 px) and 600 steps found 12 % of it, at 320x240 30 %; the volume's recall 0.75 -> 0.89, found-and-right
+# ripeness 0.81 -> 0.96 (docs/benchmarks.md, issue 29)
+RENDER_SIZE = {"orchard": (320, 240), "volume": (320, 240)}
 # a render with a longer side than this is seen by the detector at its own scale (long_side = its long side)
 # and trained on windows of the phi's own input size (crop "auto"): more pixels per fruit, the same CPU per step
 NATIVE_ABOVE = 160
 SPP = 8
-# multi-fruit scenes per budget-minute relative to the volume's 10: a hedgerow scene (the orchard default) costs
-# 19 CPU s to sample, build and render at 160x120, 8 spp, 2 views, against 4 for the sapling it replaced
-# (orchard_young; docs/benchmarks.md), so 0.2 keeps the orchard proof's render CPU where the sapling's was
-SCENE_SHARE = {"orchard": 0.2, "volume": 1.0}
+# training scenes per budget-minute relative to the volume's 10 (single-fruit, multi-fruit): a hedgerow scene (the
+# orchard default) costs ~26 CPU s to sample, build and render at 320x240, 8 spp, 2 views, a single-fruit one
+# ~1.2 (docs/benchmarks.md), so these keep the orchard's render near 1,050 of the 1,800 CPU s of 15 minutes on
+# 2 cores; the single-fruit test set keeps its >= 300 instances
+SCENE_SHARE = {"orchard": 0.1, "volume": 1.0}
+SINGLE_SHARE = {"orchard": 0.4, "volume": 1.0}
 ROLE_SEED = {"train-single": 1, "train-multi": 2, "test-single": 3, "test-multi": 4}  # job seed = 4 e2e-seed + this
 
 
@@ -231,8 +236,8 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
-    n_train = scenes or max(20, int(10 * budget_min))  # per preset
-    n_test = max(10, n_train // 5)
+    n_train = scenes or max(20, int(10 * budget_min * SINGLE_SHARE[preset]))
+    n_test = max(10, (scenes or int(10 * budget_min)) // 5)
     # the multi-fruit scenes: as many per budget-minute as keep the render's share of the budget (--scenes wins)
     n_multi = scenes or max(20, int(10 * budget_min * SCENE_SHARE[preset]))
     n_test_multi = max(10, n_multi // 5)

@@ -300,8 +300,9 @@ def test_cuda_without_a_gpu_is_refused_before_rendering(tmp_path, monkeypatch):
 
 
 def test_budget_sizes_the_multi_fruit_sets_by_the_presets_cost(tmp_path, monkeypatch):
-    """Without --scenes, the hedgerow (orchard) gets SCENE_SHARE of the volume's scenes per budget-minute
-    (its scenes cost ~5x); --scenes sets every part alike. The job files say how many were asked for."""
+    """Without --scenes, the hedgerow (orchard) gets SCENE_SHARE of the volume's multi-fruit and SINGLE_SHARE
+    of its single-fruit training scenes per budget-minute (a hedgerow scene costs ~20x), the single-fruit test
+    set stays; --scenes sets every part alike. The job files say how many were asked for."""
     import tomllib
 
     from hwangmod import e2e
@@ -326,6 +327,8 @@ def test_budget_sizes_the_multi_fruit_sets_by_the_presets_cost(tmp_path, monkeyp
         return asked
 
     vol, orc = counts("volume", None), counts("orchard", None)
-    assert vol["train-multi"] == vol["train-single"] == orc["train-single"] == 150
-    assert orc["train-multi"] == int(150 * e2e.SCENE_SHARE["orchard"]) == 30 and orc["test-multi"] == 10
+    assert vol["train-multi"] == vol["train-single"] == 150
+    assert orc["train-single"] == int(150 * e2e.SINGLE_SHARE["orchard"]) == 60
+    assert orc["train-multi"] == 20 and orc["test-multi"] == 10  # max(20, 150 x SCENE_SHARE 0.1)
+    assert orc["test-single"] == vol["test-single"] == 165  # >= 300 single-fruit instances either way
     assert set(counts("orchard", 4).values()) <= {4, 10}
