@@ -58,7 +58,7 @@ def main() -> None:
             shutil.rmtree(a.out, ignore_errors=True)
         rep = run_cross_domain(a.out, train_scenes=a.scenes or 150, test_scenes=a.test_scenes, steps=a.steps or 1500,
                                threads=a.threads, engine=a.engine, input=a.input or "rgbd", progress=False, trainer=Trainer,
-                               predict=predict_split, render_size=a.render_size or (160, 120))
+                               predict=predict_split, render_size=a.render_size)
         rep = json.loads(json.dumps(rep, default=float))
         rows = [{"train": tr, "test": te, "ADD-S@10%": c["ADD-S@10%"], "instances": c["instances"],
                  "recall": c["detection_recall"], "precision": c["detection_precision"],

@@ -349,7 +349,7 @@ CROSS_TEST = ("orchard", "volume", "single", "canopy")
 def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_presets=CROSS_TEST, train_scenes: int = 150,
                      test_scenes: int = 40, steps: int = 1500, seed: int = 0, threads: int = 2, engine: str | None = None,
                      phi: int = 1, input: str = "rgbd", device: str = "auto", progress: bool = True, *, trainer,
-                     predict, assets=None, render_size=(160, 120)) -> dict:
+                     predict, assets=None, render_size=None) -> dict:
     """What each randomisation buys: one model per training preset, the same number of training steps each
     (a fair budget whatever else the machine does), every model on every test preset. Cells: pooled
     ADD-S@10 % over every GT (visib >= 0.1), detection recall and precision, found-and-right ripeness over
@@ -360,7 +360,7 @@ def run_cross_domain(out="out/e2e-cross", train_presets=CROSS_TRAIN, test_preset
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     engine = engine or ("cycles" if importlib.util.find_spec("bpy") else "raster")
-    W, H = _render_size(render_size, None)
+    W, H = _render_size(render_size, "orchard")  # one size for every preset: the orchard's by default
     spp = SPP
     t0 = time.perf_counter()
     phases, load = _Phases(), LoadMonitor()

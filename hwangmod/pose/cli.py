@@ -66,7 +66,8 @@ def add_parser(sub) -> None:
     e.add_argument("--threads", type=int, default=2, help="CPU threads (default 2)")
     e.add_argument("--scenes", type=int, help="training scenes per preset (default from the budget)")
     e.add_argument("--engine", choices=["cycles", "raster"], help="renderer (default: cycles when bpy is installed, else raster)")
-    e.add_argument("--phi", type=int, default=1, help="model size (1: 160 px input, the best in 15 min here)")
+    e.add_argument("--phi", type=int, default=1, help="model size (1: trained on 160x128 windows; renders longer than 160 px "
+                   "are seen whole at their own scale)")
     e.add_argument("--preset", choices=["orchard", "volume"], default="orchard",
                    help="the multi-fruit scenes trained and tested beside single fruit (default orchard)")
     e.add_argument("--steps", type=int, help="train exactly this many steps (load-independent) instead of the budget")
