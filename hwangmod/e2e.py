@@ -96,12 +96,14 @@ RENDER_SIZE = {"orchard": (320, 240), "volume": (320, 240)}
 # and trained on windows of the phi's own input size (crop "auto"): more pixels per fruit, the same CPU per step
 NATIVE_ABOVE = 160
 SPP = 8
-# training scenes per budget-minute relative to the volume's 10 (single-fruit, multi-fruit): a hedgerow scene (the
-# orchard default) costs ~26 CPU s to sample, build and render at 320x240, 8 spp, 2 views, a single-fruit one
-# ~1.2 (docs/benchmarks.md), so these keep the orchard's render near 1,050 of the 1,800 CPU s of 15 minutes on
-# 2 cores; the single-fruit test set keeps its >= 300 instances
-SCENE_SHARE = {"orchard": 0.1, "volume": 1.0}
-SINGLE_SHARE = {"orchard": 0.4, "volume": 1.0}
+# training scenes per budget-minute as a share of 10 (multi-fruit, single-fruit), and test-multi scenes as a share of
+# 2: at 320x240 a hedgerow scene (the orchard default) costs ~27 CPU s to sample, build and render (8 spp, 2 views;
+# ~19 s wall on 2 cores), a volume scene ~2 s wall, a single-fruit one ~1.1 s wall (docs/benchmarks.md). 150 + 150
+# volume training scenes took 7.8 of a 15-minute budget's minutes to render; these shares keep the render near
+# half of it for the volume and leave the hedgerow what it can; the single-fruit test set keeps >= 300 instances
+SCENE_SHARE = {"orchard": 0.1, "volume": 0.5}
+SINGLE_SHARE = {"orchard": 0.4, "volume": 0.5}
+MULTI_TEST_SHARE = {"orchard": 0.2, "volume": 1.0}  # volume: 30 test scenes (~390 fruit); hedgerow: the minimum 10
 ROLE_SEED = {"train-single": 1, "train-multi": 2, "test-single": 3, "test-multi": 4}  # job seed = 4 e2e-seed + this
 
 
@@ -240,7 +242,7 @@ def run_e2e(out="out/e2e", budget_min: float = 15.0, seed: int = 0, threads: int
     n_test = max(10, (scenes or int(10 * budget_min)) // 5)
     # the multi-fruit scenes: as many per budget-minute as keep the render's share of the budget (--scenes wins)
     n_multi = scenes or max(20, int(10 * budget_min * SCENE_SHARE[preset]))
-    n_test_multi = max(10, n_multi // 5)
+    n_test_multi = max(10, (scenes or int(10 * budget_min * MULTI_TEST_SHARE[preset])) // 5)
     # 2 views per scene; ~2 % of single fruit fall under visib 0.1 (a measured run: 294 of 300), hence 10 % more
     n_test_single = n_test if scenes else max(n_test, -(-SINGLE_TEST_INSTANCES * 11 // 20))
     spp = SPP

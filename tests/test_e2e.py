@@ -327,8 +327,9 @@ def test_budget_sizes_the_multi_fruit_sets_by_the_presets_cost(tmp_path, monkeyp
         return asked
 
     vol, orc = counts("volume", None), counts("orchard", None)
-    assert vol["train-multi"] == vol["train-single"] == 150
+    assert vol["train-multi"] == vol["train-single"] == int(150 * e2e.SCENE_SHARE["volume"]) == 75
+    assert vol["test-multi"] == 30
     assert orc["train-single"] == int(150 * e2e.SINGLE_SHARE["orchard"]) == 60
-    assert orc["train-multi"] == 20 and orc["test-multi"] == 10  # max(20, 150 x SCENE_SHARE 0.1)
+    assert orc["train-multi"] == 20 and orc["test-multi"] == 10  # max(20, 150 x SCENE_SHARE 0.1), the minimum 10
     assert orc["test-single"] == vol["test-single"] == 165  # >= 300 single-fruit instances either way
     assert set(counts("orchard", 4).values()) <= {4, 10}
